@@ -1,0 +1,1 @@
+"""Simulation plumbing: one PyBullet client per env, poses, URDF writing."""

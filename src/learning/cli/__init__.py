@@ -1,0 +1,1 @@
+"""The ``dexcraft`` command line: thin parsers that call library functions."""

@@ -1,0 +1,51 @@
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from learning.cli.main import main
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "learning.cli.main", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_quickstart_writes_picture_and_summary(tmp_path):
+    proc = run_cli("quickstart", "--out", str(tmp_path / "qs"))
+    assert proc.returncode == 0, proc.stderr
+    png = tmp_path / "qs" / "robots.png"
+    assert png.stat().st_size > 10_000
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = json.loads((tmp_path / "qs" / "kinematics.json").read_text())
+    assert summary["xarm6_leap"]["dof"] == 22 and summary["shadow_floating"]["dof"] == 22
+    assert summary["xarm6_leap"]["keypoint_fk_vs_sim_max_err_m"] < 1e-5
+    assert "not built yet" in proc.stdout  # it says what it does not do
+
+
+@pytest.mark.parametrize("argv", [["quickstart", "--task", "teapot"], ["bench", "robot", "--batch", "x"],
+                                  ["nonsense"], ["robots"]])
+def test_bad_input_is_one_line_and_exit_2(argv):
+    proc = run_cli(*argv)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
+    assert len(lines) == 1 and lines[0].startswith("dexcraft: error:"), proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_unknown_task_lists_the_tasks(capsys):
+    assert main(["quickstart", "--task", "teapot"]) == 2
+    err = capsys.readouterr().err
+    assert "spray_bottle" in err and "pen" in err
+
+
+def test_bench_robot_json_is_the_last_line():
+    proc = run_cli("bench", "robot", "--json", "--batch", "64", "--repeats", "2", "--steps", "5")
+    assert proc.returncode == 0, proc.stderr
+    figures = json.loads(proc.stdout.strip().splitlines()[-1])
+    for key in ("fk_batch_ms", "steps_per_s_hold", "steps_per_s_grasp", "machine"):
+        assert key in figures
+    assert figures["steps_per_s_hold"] > 0 and figures["fk_batch_ms"] > 0
