@@ -42,7 +42,7 @@ def robot_showcase(out_dir: str | Path, width: int = 640, height: int = 480) -> 
             arm.step(np.zeros(22))
         views = [
             render_rgb(client, eye=(0.35, -0.75, 0.6), target=(-0.3, 0.05, 0.2), width=width, height=height),
-            render_rgb(client, eye=(0.05, 0.0, 0.45), target=(-0.25, 0.3, 0.3), width=width, height=height),
+            render_rgb(client, eye=(-0.12, 0.0, 0.36), target=(-0.25, 0.3, 0.33), width=width, height=height),
         ]
         image = np.concatenate(views, axis=1)
         png = out_dir / "robots.png"
