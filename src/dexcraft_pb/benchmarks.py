@@ -80,3 +80,25 @@ def bench_robot(batch: int = 1000, repeats: int = 20, control_steps: int = 100, 
         "machine": machine_info(),
     })
     return out
+
+
+def bench_env(task: str, obs_mode: str = "state", steps: int = 100, repeats: int = 3, seed: int = 0) -> dict[str, Any]:
+    """Control steps per second of one task under seeded random actions, on the current thread.
+
+    Each repeat resets the task and runs ``steps`` control steps; the figure is the median over repeats.
+    """
+    from dexcraft_pb.registration import make
+
+    rates = []
+    rng = np.random.default_rng(seed)
+    with make(task, obs_mode=obs_mode, max_episode_steps=10**6) as env:
+        for r in range(repeats):
+            env.reset(seed=seed + r)
+            start = time.perf_counter()
+            for _ in range(steps):
+                env.step(rng.uniform(-0.02, 0.02, size=22))
+            rates.append(steps / (time.perf_counter() - start))
+    steps_per_s = statistics.median(rates)
+    return {"task": task, "obs_mode": obs_mode, "steps": steps, "repeats": repeats,
+            "steps_per_s": round(steps_per_s, 1), "real_time_factor": round(steps_per_s / 20.0, 2),
+            "machine": machine_info()}

@@ -23,10 +23,13 @@ def test_quickstart_writes_picture_and_summary(tmp_path):
     summary = json.loads((tmp_path / "qs" / "kinematics.json").read_text())
     assert summary["xarm6_leap"]["dof"] == 22 and summary["shadow_floating"]["dof"] == 22
     assert summary["xarm6_leap"]["keypoint_fk_vs_sim_max_err_m"] < 1e-5
-    assert "not built yet" in proc.stdout  # it says what it does not do
+    assert "Not built yet" in proc.stdout  # it says what it does not do
+    assert (tmp_path / "qs" / "report.json").is_file()
 
 
 @pytest.mark.parametrize("argv", [["quickstart", "--task", "teapot"], ["bench", "robot", "--batch", "x"],
+                                  ["expert", "--task", "teapot"], ["expert", "--task", "pen", "--episodes", "0"],
+                                  ["view", "--task", "pen"],
                                   ["nonsense"], ["robots"]])
 def test_bad_input_is_one_line_and_exit_2(argv):
     proc = run_cli(*argv)
@@ -34,6 +37,25 @@ def test_bad_input_is_one_line_and_exit_2(argv):
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
     assert len(lines) == 1 and lines[0].startswith("dexcraft: error:"), proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_cli_task_names_match_the_registry():
+    from dexcraft_pb.registration import task_names
+    from learning.cli.main import TASK_NAMES
+
+    assert task_names() == TASK_NAMES
+
+
+def test_tasks_command_lists_six(capsys):
+    assert main(["tasks"]) == 0
+    assert len(capsys.readouterr().out.strip().splitlines()) == 6
+
+
+def test_bench_env_json(capsys):
+    assert main(["bench", "env", "--task", "lighter", "--obs", "pointcloud", "--steps", "3", "--repeats", "1",
+                 "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert figures["steps_per_s"] > 0 and figures["obs_mode"] == "pointcloud"
 
 
 def test_unknown_task_lists_the_tasks(capsys):

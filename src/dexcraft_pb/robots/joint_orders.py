@@ -88,3 +88,11 @@ def _check_tables() -> None:
 
 
 _check_tables()
+
+# LEAP links per finger, for contact counting (a finger touches when any of its links does).
+LEAP_FINGER_LINKS: Final[dict[str, tuple[str, ...]]] = {
+    "index": ("mcp_joint", "pip", "dip", "fingertip", "index_tip_head"),
+    "middle": ("mcp_joint_2", "pip_2", "dip_2", "fingertip_2", "middle_tip_head"),
+    "ring": ("mcp_joint_3", "pip_3", "dip_3", "fingertip_3", "ring_tip_head"),
+    "thumb": ("thumb_temp_base", "thumb_pip", "thumb_dip", "thumb_fingertip", "thumb_tip_head"),
+}

@@ -7,17 +7,16 @@ wrong shape, a bad file — prints one line ``dexcraft: error: ...`` to stderr a
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
 from dexcraft_pb.errors import DexcraftError
+from learning.cli import sim
+from learning.cli.quickstart import cmd_quickstart
 
-# The six DexCraft tasks (their simulation arrives with dexcraft_pb.tasks).
+# The six DexCraft tasks (paper order); kept here so parsing does not import the simulator.
 TASK_NAMES = ("spray_bottle", "lighter", "dispenser", "pliers", "stapler", "pen")
 
 
@@ -32,89 +31,76 @@ class Parser(argparse.ArgumentParser):
         raise CliError(f"{self.prog}: {message}")
 
 
-def _print_json_last(payload: dict[str, Any]) -> None:
-    print(json.dumps(payload, sort_keys=False))
-
-
-def cmd_robots_info(args: argparse.Namespace) -> int:
-    from dexcraft_pb.robots.info import robots_info
-
-    info = robots_info()
-    if not args.json:
-        print("LEAP joint order (URDF names, action order):", " ".join(info["leap_joint_order"]))
-        print("Shadow joint order:", " ".join(info["shadow_joint_order"]))
-        print("LEAP -> Shadow slots:", info["leap_to_shadow_slots"])
-        print("LEAP keypoint links:", ", ".join(info["keypoints"]["leap"]))
-        print("Shadow keypoint links:", ", ".join(info["keypoints"]["shadow"]))
-        print("Actions:", info["action_layout"]["leap"], "|", info["action_layout"]["shadow"])
-    else:
-        _print_json_last(info)
-    return 0
-
-
-def cmd_bench_robot(args: argparse.Namespace) -> int:
-    from dexcraft_pb.benchmarks import bench_robot
-
-    figures = bench_robot(batch=args.batch, repeats=args.repeats, control_steps=args.steps)
-    if not args.json:
-        print(f"FK, {figures['batch']} configurations x 16 keypoints: LEAP {figures['fk_leap_ms']} ms, "
-              f"xArm6+LEAP {figures['fk_arm_leap_ms']} ms, Shadow {figures['fk_shadow_ms']} ms")
-        print(f"PyBullet xArm6+LEAP: {figures['steps_per_s_hold']} physics steps/s holding still, "
-              f"{figures['steps_per_s_grasp']} closing on a fixed cylinder "
-              f"({figures['control_steps_per_s_hold']} / {figures['control_steps_per_s_grasp']} control steps/s)")
-    else:
-        _print_json_last(figures)
-    return 0
-
-
-def cmd_quickstart(args: argparse.Namespace) -> int:
-    from dexcraft_pb.robots.showcase import robot_showcase
-
-    start = time.perf_counter()
-    out = Path(args.out)
-    print("dexcraft quickstart: the pipeline that exists so far is robots -> kinematics summary -> picture.")
-    print(f"(task '{args.task}' is recorded; task simulation, demos, training and evaluation are not built yet)")
-    summary = robot_showcase(out)
-    arm, shadow = summary["xarm6_leap"], summary["shadow_floating"]
-    print(f"xArm6 + LEAP: {arm['dof']} joints; TCP (palm_lower) at rest: {arm['tcp_rest_pose_xyz_xyzw']}; "
-          f"16 keypoints FK vs simulator max error {arm['keypoint_fk_vs_sim_max_err_m']:.2e} m")
-    print(f"Floating Shadow: {shadow['dof']} joints; root pose: {shadow['root_pose_xyz_xyzw']}; "
-          f"16 keypoints FK vs simulator max error {shadow['keypoint_fk_vs_sim_max_err_m']:.2e} m")
-    print(f"wrote {summary['image']} and {out / 'kinematics.json'} in {time.perf_counter() - start:.1f} s")
-    return 0
-
-
 def _task_name(value: str) -> str:
     if value not in TASK_NAMES:
         raise argparse.ArgumentTypeError(f"unknown task {value!r}; tasks: {', '.join(TASK_NAMES)}")
     return value
 
 
+def _positive(value: str) -> int:
+    number = int(value)
+    if number < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return number
+
+
+def _json_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
 def build_parser() -> Parser:
-    parser = Parser(prog="dexcraft", description=__doc__.split("\n\n")[0],
-                    formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = Parser(prog="dexcraft", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
 
     quick = sub.add_parser("quickstart", help="run the main job on embedded defaults",
-                           description="Run the furthest pipeline that exists, on embedded defaults.")
+                           description="Run the furthest pipeline that exists, on embedded defaults: robots, then "
+                                       "scripted-expert episodes on one task with a GIF.")
     quick.add_argument("--task", type=_task_name, default="spray_bottle", help="one of: " + ", ".join(TASK_NAMES))
     quick.add_argument("--out", default="dexcraft_quickstart", help="output folder (default: %(default)s)")
+    quick.add_argument("--episodes", type=_positive, default=5, help="expert episodes (default: %(default)s)")
     quick.set_defaults(func=cmd_quickstart)
+
+    tasks = sub.add_parser("tasks", help="list the six tasks")
+    tasks.set_defaults(func=sim.cmd_tasks)
+
+    expert = sub.add_parser("expert", help="run a task's scripted expert over seeded episodes",
+                            description="Run the scripted expert on seeds S..S+N-1 and report success and "
+                                        "stage rates (grasp, align, trigger).")
+    expert.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    expert.add_argument("--episodes", type=_positive, default=20, help="episodes (default: %(default)s)")
+    expert.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
+    expert.add_argument("--out", help="folder for expert_<task>.json with every episode")
+    expert.add_argument("--video", help="write a GIF of the first episode to this path")
+    _json_flag(expert)
+    expert.set_defaults(func=sim.cmd_expert)
+
+    view = sub.add_parser("view", help="open a task in the PyBullet GUI (needs a display)")
+    view.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    view.add_argument("--seed", type=int, default=0)
+    view.set_defaults(func=sim.cmd_view)
 
     robots = sub.add_parser("robots", help="robot conventions").add_subparsers(
         dest="robots_command", required=True, metavar="ROBOTS_COMMAND", parser_class=Parser)
     info = robots.add_parser("info", help="joint orders, adapter slots, keypoint links, limits")
-    info.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-    info.set_defaults(func=cmd_robots_info)
+    _json_flag(info)
+    info.set_defaults(func=sim.cmd_robots_info)
 
     bench = sub.add_parser("bench", help="benchmarks (figures, never CI assertions)").add_subparsers(
         dest="bench_command", required=True, metavar="BENCH", parser_class=Parser)
     robot = bench.add_parser("robot", help="keypoint FK and PyBullet steps/s of the xArm6 + LEAP")
-    robot.add_argument("--batch", type=int, default=1000, help="FK batch size (default: %(default)s)")
-    robot.add_argument("--repeats", type=int, default=20, help="timed FK repeats (median; default %(default)s)")
-    robot.add_argument("--steps", type=int, default=100, help="control steps per physics run (default %(default)s)")
-    robot.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-    robot.set_defaults(func=cmd_bench_robot)
+    robot.add_argument("--batch", type=_positive, default=1000, help="FK batch size (default: %(default)s)")
+    robot.add_argument("--repeats", type=_positive, default=20, help="timed FK repeats (default %(default)s)")
+    robot.add_argument("--steps", type=_positive, default=100, help="control steps per run (default %(default)s)")
+    _json_flag(robot)
+    robot.set_defaults(func=sim.cmd_bench_robot)
+    env = bench.add_parser("env", help="control steps/s of a task on one core")
+    env.add_argument("--task", type=_task_name, default="spray_bottle", help="one of: " + ", ".join(TASK_NAMES))
+    env.add_argument("--obs", choices=("state", "pointcloud", "rgb", "all"), default="state",
+                     help="observation mode (default: %(default)s)")
+    env.add_argument("--steps", type=_positive, default=200, help="steps per repeat (default %(default)s)")
+    env.add_argument("--repeats", type=_positive, default=3, help="repeats, median taken (default %(default)s)")
+    _json_flag(env)
+    env.set_defaults(func=sim.cmd_bench_env)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""Environment wrappers: the TorchRL ``EnvBase`` over the core tasks."""

@@ -1,0 +1,26 @@
+"""Dispenser: grasp a pump dispenser, bring it to the reference object, press the pump.
+
+Task Description:
+    Grasp a pump dispenser standing on the table, move it to the goal pose by a reference dish, and press the pump
+    head down.
+
+Randomizations:
+    - tool xy uniform in a 0.1 × 0.1 m square centred at (-0.1, 0) on the table; z-rotation in (-30°, 30°)
+    - goal xy in the same square, z-rotation in (-30°, 30°), y-rotation in (-60.0°, 0.0°), height 0.1–0.3 m above
+      the tool's spawn height
+
+Success Conditions:
+    - the tool within 0.04 m and 30° of the goal pose, and
+    - the pump pressed past its threshold (ToolSpec.threshold, metres).
+"""
+
+from __future__ import annotations
+
+from dexcraft_pb.registration import register_task
+from dexcraft_pb.tasks.base import DexToolTask, Randomization
+
+
+@register_task("dispenser", max_episode_steps=300)
+class DispenserTask(DexToolTask):
+    tool_name = "dispenser"
+    randomization = Randomization(goal_pitch=(-60.0, 0.0))

@@ -1,0 +1,159 @@
+"""Simulation-side commands of ``dexcraft``: robots, tasks, experts, the viewer and their benchmarks."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dexcraft_pb.errors import DexcraftError
+
+
+def print_json_last(payload: dict[str, Any]) -> None:
+    print(json.dumps(payload))
+
+
+def cmd_robots_info(args: argparse.Namespace) -> int:
+    from dexcraft_pb.robots.info import robots_info
+
+    info = robots_info()
+    if args.json:
+        print_json_last(info)
+        return 0
+    print("LEAP joint order (URDF names, action order):", " ".join(info["leap_joint_order"]))
+    print("Shadow joint order:", " ".join(info["shadow_joint_order"]))
+    print("LEAP -> Shadow slots:", info["leap_to_shadow_slots"])
+    print("LEAP keypoint links:", ", ".join(info["keypoints"]["leap"]))
+    print("Shadow keypoint links:", ", ".join(info["keypoints"]["shadow"]))
+    print("Actions:", info["action_layout"]["leap"], "|", info["action_layout"]["shadow"])
+    return 0
+
+
+def cmd_bench_robot(args: argparse.Namespace) -> int:
+    from dexcraft_pb.benchmarks import bench_robot
+
+    figures = bench_robot(batch=args.batch, repeats=args.repeats, control_steps=args.steps)
+    if args.json:
+        print_json_last(figures)
+        return 0
+    print(f"FK, {figures['batch']} configurations x 16 keypoints: LEAP {figures['fk_leap_ms']} ms, "
+          f"xArm6+LEAP {figures['fk_arm_leap_ms']} ms, Shadow {figures['fk_shadow_ms']} ms")
+    print(f"PyBullet xArm6+LEAP: {figures['steps_per_s_hold']} physics steps/s holding still, "
+          f"{figures['steps_per_s_grasp']} closing on a fixed cylinder "
+          f"({figures['control_steps_per_s_hold']} / {figures['control_steps_per_s_grasp']} control steps/s)")
+    return 0
+
+
+def cmd_bench_env(args: argparse.Namespace) -> int:
+    import torch
+
+    from dexcraft_pb.benchmarks import bench_env
+
+    torch.set_num_threads(1)  # the figure is per core
+    figures = bench_env(args.task, args.obs, steps=args.steps, repeats=args.repeats)
+    if args.json:
+        print_json_last(figures)
+        return 0
+    print(f"{args.task} ({args.obs}): {figures['steps_per_s']} control steps/s on one core "
+          f"({figures['real_time_factor']}x real time at 20 Hz)")
+    return 0
+
+
+def cmd_tasks(args: argparse.Namespace) -> int:
+    from dexcraft_pb.registration import REGISTRY, task_names
+
+    for name in task_names():
+        entry = REGISTRY.entry(name)
+        doc = sys.modules[entry.cls.__module__].__doc__ or entry.cls.__doc__ or ""
+        summary = doc.strip().splitlines()[0] if doc.strip() else ""
+        print(f"{name:13s} {entry.max_episode_steps:4d} steps  {summary}")
+    return 0
+
+
+def write_gif(frames: list[np.ndarray], path: Path, fps: int = 10) -> Path:
+    """Write frames as a looping GIF atomically (temporary name, then rename)."""
+    import imageio.v3 as iio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.gif")
+    iio.imwrite(tmp, np.stack(frames), duration=int(1000 / fps), loop=0)
+    tmp.replace(path)
+    return path
+
+
+def record_expert_gif(task: str, seed: int, path: Path, every: int = 2) -> dict[str, Any]:
+    """Run one expert episode and save a GIF of it; returns the episode result."""
+    from dexcraft_pb.experts import expert_for
+    from dexcraft_pb.experts.runner import run_episode
+    from dexcraft_pb.registration import make
+
+    frames: list[np.ndarray] = []
+    with make(task) as env:
+        expert = expert_for(task)(env)
+        counter = {"n": 0}
+
+        def grab(_: dict[str, Any]) -> None:
+            counter["n"] += 1
+            if counter["n"] % every == 0:
+                frames.append(env.render())
+
+        result = run_episode(env, expert, seed, on_step=grab)
+        frames.append(env.render())
+    write_gif(frames, path)
+    return result
+
+
+def cmd_expert(args: argparse.Namespace) -> int:
+    from dexcraft_pb.experts.runner import run_expert
+    from dexcraft_pb.registration import task_names
+
+    if args.task not in task_names():
+        raise DexcraftError(f"unknown task {args.task!r}; tasks: {', '.join(task_names())}")
+    if args.episodes < 1:
+        raise DexcraftError("--episodes must be at least 1")
+    stats = run_expert(args.task, args.episodes, seed=args.seed, progress=not args.json)
+    if args.video:
+        record_expert_gif(args.task, args.seed, Path(args.video))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        from dexcraft_pb.sim.urdf import write_atomic
+
+        write_atomic(out / f"expert_{args.task}.json", json.dumps(stats, indent=2) + "\n")
+    summary = {k: v for k, v in stats.items() if k != "per_episode"}
+    if args.json:
+        print_json_last(summary)
+        return 0
+    rates = stats["stage_rates"]
+    print(f"{args.task}: success {stats['success_rate']:.0%} over {args.episodes} episodes "
+          f"(seeds {args.seed}..{args.seed + args.episodes - 1}); grasp {rates['grasp']:.0%}, "
+          f"align {rates['align']:.0%}, trigger {rates['trigger']:.0%}; mean length {stats['mean_length']:.0f} steps")
+    if stats["failure_reasons"]:
+        print("failures:", ", ".join(f"{k} {v}" for k, v in sorted(stats["failure_reasons"].items())))
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    import time
+
+    from dexcraft_pb.registration import make
+
+    if not os.environ.get("DISPLAY"):
+        raise DexcraftError("dexcraft view opens the PyBullet window and needs a display (DISPLAY is not set)")
+    env = make(args.task, gui=True)
+    env.reset(seed=args.seed)
+    print(f"viewing {args.task} (seed {args.seed}); close the window or press Ctrl-C to quit")
+    try:
+        while env.client.isConnected():
+            env.step(np.zeros(22))
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        env.close()
+    return 0
