@@ -64,15 +64,31 @@ class PointCloudConfig:
 
 @dataclass
 class CameraFrame:
-    """One capture: ``rgb`` (H, W, 3) uint8, ``points`` (H, W, 3) world m, ``body``/``link`` (H, W) int ids.
+    """One capture: ``rgb`` (H, W, 3) uint8 (or None), ``depth`` (H, W) OpenGL buffer, ``body``/``link`` (H, W).
 
-    ``body`` is -1 for background; ``link`` is -1 for a body's base.
+    ``body`` is -1 for background; ``link`` is -1 for a body's base. ``points`` unprojects every pixel;
+    ``points_at(mask)`` only the masked ones (the point cloud keeps ~10% of the pixels, so this is cheaper).
     """
 
-    rgb: np.ndarray
-    points: np.ndarray
+    rgb: np.ndarray | None
+    depth: np.ndarray
     body: np.ndarray
     link: np.ndarray
+    inv_proj_view: np.ndarray
+
+    def points_at(self, mask: np.ndarray) -> np.ndarray:
+        """(M, 3) world points of the pixels where ``mask`` (H, W) is true."""
+        height, width = self.depth.shape
+        rows, cols = np.nonzero(mask)
+        ndc = np.stack([(2.0 * cols + 1.0) / width - 1.0, 1.0 - (2.0 * rows + 1.0) / height,
+                        2.0 * self.depth[rows, cols] - 1.0, np.ones(len(rows))], axis=-1)
+        world = ndc @ self.inv_proj_view.T
+        return world[:, :3] / world[:, 3:4]
+
+    @property
+    def points(self) -> np.ndarray:
+        """(H, W, 3) world points of every pixel."""
+        return self.points_at(np.ones(self.depth.shape, dtype=bool)).reshape(*self.depth.shape, 3)
 
 
 def _matrix(flat: Sequence[float]) -> np.ndarray:
@@ -102,8 +118,9 @@ def capture(client: BulletClient, camera: CameraConfig, rgb: bool = True) -> Cam
     body = np.where(background, -1, seg & _BODY_BITS)
     link = np.where(background, -1, (seg >> 24) - 1)
     image = np.asarray(color, dtype=np.uint8).reshape(camera.height, camera.width, 4)[..., :3] if rgb else None
-    points = depth_to_world(np.asarray(depth, dtype=np.float64).reshape(camera.height, camera.width), view, proj)
-    return CameraFrame(rgb=image, points=points, body=body, link=link)
+    depth = np.asarray(depth, dtype=np.float64).reshape(camera.height, camera.width)
+    inv = np.linalg.inv(_matrix(proj) @ _matrix(view))
+    return CameraFrame(rgb=image, depth=depth, body=body, link=link, inv_proj_view=inv)
 
 
 def scene_pointcloud(frames: Sequence[CameraFrame], object_bodies: Collection[int], hand_body: int,
@@ -120,13 +137,13 @@ def scene_pointcloud(frames: Sequence[CameraFrame], object_bodies: Collection[in
     links = np.asarray(sorted(hand_links), dtype=np.int64)
     kept_points, kept_labels = [], []
     for frame in frames:
-        points = frame.points.reshape(-1, 3)
-        body, link = frame.body.reshape(-1), frame.link.reshape(-1)
-        is_object = np.isin(body, objects)
-        is_hand = (body == hand_body) & np.isin(link, links)
-        keep = (is_object | is_hand) & (points[:, 2] >= config.crop_min_z) & (points[:, 0] <= config.crop_max_x)
+        is_object = np.isin(frame.body, objects)
+        is_hand = (frame.body == hand_body) & np.isin(frame.link, links)
+        segmented = is_object | is_hand
+        points = frame.points_at(segmented)
+        keep = (points[:, 2] >= config.crop_min_z) & (points[:, 0] <= config.crop_max_x)
         kept_points.append(points[keep])
-        kept_labels.append(np.stack([is_object[keep], is_hand[keep]], axis=-1))
+        kept_labels.append(np.stack([is_object[segmented][keep], is_hand[segmented][keep]], axis=-1))
     points = np.concatenate(kept_points).astype(np.float32)
     labels = np.concatenate(kept_labels).astype(np.float32)
     n = config.n_points
