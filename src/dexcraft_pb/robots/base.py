@@ -28,7 +28,8 @@ class RobotBody:
     def __init__(self, client: BulletClient, urdf_path: str | Path, base_pose: Pose, fixed_base: bool,
                  joint_order: Sequence[str], self_collision: bool = False) -> None:
         self.client = client
-        flags = pybullet.URDF_USE_INERTIA_FROM_FILE
+        # Implicit cylinders are exact; the default tessellated hull grows every cylinder by a 1 mm margin.
+        flags = pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_USE_IMPLICIT_CYLINDER
         if self_collision:
             flags |= pybullet.URDF_USE_SELF_COLLISION | pybullet.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
         self.body = client.loadURDF(str(urdf_path), base_pose.p, base_pose.q_xyzw, useFixedBase=fixed_base,

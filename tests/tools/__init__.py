@@ -1,0 +1,1 @@
+"""Tests of the articulated tools and their fixtures."""
