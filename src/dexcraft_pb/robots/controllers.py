@@ -54,8 +54,12 @@ class HandMotorConfig:
 
 
 def check_action(action: np.ndarray | list[float], dim: int, layout: str) -> np.ndarray:
-    """``action`` as a float64 array of shape (dim,), or an ActionError naming the expected shape."""
-    arr = np.asarray(action, dtype=np.float64)
+    """``action`` as a float64 array of shape (dim,), or an ActionError naming the expected shape.
+
+    Actions are float32 quantities: they are rounded to float32 first, so an action replayed from a stored
+    (float32) dataset or produced by a float32 policy drives the simulation exactly like the original.
+    """
+    arr = np.asarray(action, dtype=np.float32).astype(np.float64)
     if arr.shape != (dim,):
         raise ActionError(f"action must have shape ({dim},) [{layout}], got {tuple(arr.shape)}")
     if not np.all(np.isfinite(arr)):

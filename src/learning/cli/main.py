@@ -79,6 +79,23 @@ def build_parser() -> Parser:
     view.add_argument("--seed", type=int, default=0)
     view.set_defaults(func=sim.cmd_view)
 
+    demos = sub.add_parser("demos", help="demonstration datasets").add_subparsers(
+        dest="demos_command", required=True, metavar="DEMOS_COMMAND", parser_class=Parser)
+    collect = demos.add_parser("collect", help="collect successful demos into a dataset folder (resumable)")
+    collect.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    collect.add_argument("--num", type=_positive, required=True, help="successful trajectories to keep")
+    collect.add_argument("--source", choices=("expert", "teleop"), default="expert", help="who acts")
+    collect.add_argument("--out", required=True, help="dataset folder (reopened folders resume)")
+    collect.add_argument("--seed", type=int, default=0, help="first episode seed (default: %(default)s)")
+    collect.add_argument("--obs", choices=("state", "pointcloud", "all"), default="pointcloud",
+                         help="observation mode stored (default: %(default)s)")
+    _json_flag(collect)
+    collect.set_defaults(func=sim.cmd_demos_collect)
+    inspect = demos.add_parser("inspect", help="counts, lengths, success, stage durations, sub-goal frames")
+    inspect.add_argument("path", help="dataset folder")
+    _json_flag(inspect)
+    inspect.set_defaults(func=sim.cmd_demos_inspect)
+
     robots = sub.add_parser("robots", help="robot conventions").add_subparsers(
         dest="robots_command", required=True, metavar="ROBOTS_COMMAND", parser_class=Parser)
     info = robots.add_parser("info", help="joint orders, adapter slots, keypoint links, limits")

@@ -157,3 +157,37 @@ def cmd_view(args: argparse.Namespace) -> int:
     finally:
         env.close()
     return 0
+
+
+def cmd_demos_collect(args: argparse.Namespace) -> int:
+    from dexcraft_pb.demos.collect import collect_expert_demos
+
+    if args.source != "expert":
+        raise DexcraftError("only --source expert is available for collect; use `dexcraft demos teleop` for a person")
+    summary = collect_expert_demos(args.task, args.num, args.out, seed=args.seed, obs_mode=args.obs,
+                                   progress=not args.json)
+    if args.json:
+        print_json_last(summary)
+    else:
+        print(f"{summary['num_trajectories']} {args.task} demos in {summary['out']} "
+              f"({summary['attempted']} episodes tried)")
+    return 0
+
+
+def cmd_demos_inspect(args: argparse.Namespace) -> int:
+    from dexcraft_pb.demos.inspect import inspect_dataset
+
+    summary = inspect_dataset(args.path)
+    if args.json:
+        print_json_last(summary)
+        return 0
+    print(f"{summary['root']}: {summary['num_trajectories']} {summary['task']} trajectories ({summary['source']}, "
+          f"{summary['obs_mode']}), {summary['num_steps']} steps, mean length {summary['mean_length']:.0f}, "
+          f"success {summary['success_rate']:.0%}")
+    stages = summary["mean_stage_steps"]
+    print(f"mean steps per stage: grasp {stages['grasp']:.0f}, align {stages['align']:.0f}, "
+          f"trigger {stages['trigger']:.0f}; {summary['bytes_per_trajectory'] / 1e6:.2f} MB per trajectory")
+    if "generation_success_rate" in summary:
+        print(f"generation success rate {summary['generation_success_rate']:.0%} "
+              f"({summary['attempted_episodes']} episodes tried)")
+    return 0

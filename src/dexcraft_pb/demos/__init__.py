@@ -1,0 +1,1 @@
+"""Demonstrations: dataset folders, sub-goal labels, expert collection and replay (MimicGen, teleop next)."""

@@ -1,0 +1,98 @@
+"""Collect demonstrations through the action interface, and replay them.
+
+Episodes run on seeds ``seed, seed+1, ...``; only successful ones are kept (a demonstration is a success).
+Every attempted seed is recorded in ``meta.json``, so a killed collection resumes at the next untried seed and
+reaches exactly ``num`` trajectories.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dexcraft_pb.demos.dataset import DemoDataset, DemoWriter, Trajectory
+from dexcraft_pb.registration import make
+from dexcraft_pb.tasks.base import DexToolTask
+
+Policy = Callable[[dict[str, np.ndarray], dict[str, Any]], np.ndarray]
+
+
+def record_episode(env: DexToolTask, policy: Policy, seed: int) -> tuple[Trajectory, dict[str, Any]]:
+    """Run one episode from ``seed``; the trajectory holds (observation, action, signals after the step)."""
+    obs, info = env.reset(seed=seed)
+    trajectory = Trajectory(seed=seed)
+    while True:
+        action = np.asarray(policy(obs, info), dtype=np.float64)
+        tool, goal = env.tool.pose().as_array(), env.goal.as_array()
+        next_obs, _, terminated, truncated, info = env.step(action)
+        trajectory.add(obs, action, info, tool, goal)
+        obs = next_obs
+        if terminated or truncated:
+            return trajectory, info
+
+
+def collect_expert_demos(task: str, num: int, out: str | Path, seed: int = 0, obs_mode: str = "pointcloud",
+                         max_attempts: int | None = None, progress: bool = True) -> dict[str, Any]:
+    """Keep ``num`` successful expert episodes in ``out`` (resumes a partial folder); returns a summary."""
+    from dexcraft_pb.experts import expert_for
+
+    writer = DemoWriter(out, {"task": task, "hand": "leap", "source": "expert", "obs_mode": obs_mode})
+    attempted = list(writer.meta.get("attempted_seeds", []))
+    next_seed = max(attempted) + 1 if attempted else seed
+    max_attempts = max_attempts or 10 * num
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=num, initial=len(writer), desc=f"collect {task}", unit="demo")
+    with make(task, obs_mode=obs_mode) as env:
+        expert = expert_for(task)(env)
+
+        def policy(obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+            return expert.act(obs, info)
+
+        while len(writer) < num and len(attempted) < max_attempts:
+            s = next_seed
+            next_seed += 1
+            trajectory, info = record_episode(env, _with_reset(expert, policy), s)
+            attempted.append(s)
+            if info["success"]:
+                writer.add(trajectory)
+                if bar is not None:
+                    bar.update(1)
+            writer.update_meta(attempted_seeds=attempted)
+    if bar is not None:
+        bar.close()
+    return {"task": task, "num_trajectories": len(writer), "attempted": len(attempted),
+            "generation_success_rate": len(writer) / max(len(attempted), 1), "out": str(out)}
+
+
+def _with_reset(expert: Any, policy: Policy) -> Policy:
+    """A policy that resets the expert's plan on the first step of each episode (after env.reset)."""
+    state = {"fresh": True}
+
+    def wrapped(obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        if state["fresh"]:
+            expert.reset()
+            state["fresh"] = False
+        return policy(obs, info)
+
+    return wrapped
+
+
+def replay(dataset: DemoDataset, index: int) -> tuple[bool, list[dict[str, np.ndarray]]]:
+    """Re-run trajectory ``index``'s actions from its seed; returns (success, observations seen)."""
+    td = dataset.trajectory(index)
+    seed = dataset.meta["seeds"][index]
+    observations = []
+    with make(dataset.meta["task"], obs_mode=dataset.meta.get("obs_mode", "state")) as env:
+        obs, info = env.reset(seed=seed)
+        for action in td["action"].numpy():
+            observations.append(obs)
+            obs, _, terminated, truncated, info = env.step(action.astype(np.float64))
+            if terminated or truncated:
+                break
+    return bool(info["success"]), observations

@@ -1,0 +1,237 @@
+"""Demonstration datasets: a folder of complete trajectories (memmap TensorDicts) plus ``meta.json``.
+
+Layout::
+
+    DIR/meta.json           format, version, task, hand, source, obs mode, keys, counts, seeds
+    DIR/traj_000000/        one trajectory: a memmapped TensorDict with batch size [T]
+    DIR/traj_000001/ ...
+
+Crash safety: a trajectory is written under a temporary name and renamed into place only when complete, and
+``meta.json`` is rewritten (atomically) from the folders after each one; so a killed writer leaves either a
+whole trajectory or nothing, and a rerun resumes from the folders, losing and duplicating nothing.
+
+Storage: point clouds are stored as float16 (±0.25 mm at 0.5 m, far below the ~5 mm camera error) and point
+labels as uint8, which halves the size on disk; the reader returns float32. Every trajectory carries
+``episode`` (its id) and ``step`` (index) so torchrl's ``SliceSampler`` draws windows inside one trajectory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from dexcraft_pb.demos.subgoals import subgoal_labels
+from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.sim.urdf import write_atomic
+
+FORMAT = "dexcraft-demos"
+VERSION = 1
+TRAJ_PREFIX = "traj_"
+TMP_PREFIX = ".tmp-"
+
+# Keys every trajectory has, besides the observation keys of its obs mode.
+STEP_KEYS = ("action", "stage", "grasp", "align", "trigger", "success", "tool_pose", "goal_pose",
+             "joint_position", "goal_hand_kp", "episode", "step", "done")
+STORED_DTYPES = {"pointcloud": torch.float16, "point_labels": torch.uint8}
+
+
+class DatasetError(DexcraftError):
+    """A missing, truncated or foreign dataset folder."""
+
+
+@dataclass
+class Trajectory:
+    """Steps gathered while an episode runs; ``to_tensordict`` adds the sub-goal labels and indices."""
+
+    seed: int
+    steps: list[dict[str, np.ndarray]] = field(default_factory=list)
+
+    def add(self, obs: dict[str, np.ndarray], action: np.ndarray, info: dict[str, Any], tool_pose: np.ndarray,
+            goal_pose: np.ndarray) -> None:
+        """Record the observation a policy saw, the action it took and the signals after the step."""
+        row = {key: np.asarray(value) for key, value in obs.items()}
+        row["action"] = np.asarray(action, dtype=np.float32)
+        for key in ("grasp", "align", "trigger", "success"):
+            row[key] = np.asarray(bool(info[key]))
+        row["stage"] = np.asarray(int(info["stage"]), dtype=np.int64)
+        row["joint_position"] = np.asarray(info["joint_position"], dtype=np.float32)
+        row["tool_pose"] = np.asarray(tool_pose, dtype=np.float32)
+        row["goal_pose"] = np.asarray(goal_pose, dtype=np.float32)
+        self.steps.append(row)
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def to_tensordict(self, episode: int) -> TensorDict:
+        if not self.steps:
+            raise ValueError("an empty trajectory cannot be stored")
+        data = {key: np.stack([row[key] for row in self.steps]) for key in self.steps[0]}
+        data["goal_hand_kp"] = subgoal_labels(data["hand_kp"], data["stage"]).astype(np.float32)
+        length = len(self.steps)
+        data["episode"] = np.full(length, episode, dtype=np.int64)
+        data["step"] = np.arange(length, dtype=np.int64)
+        done = np.zeros(length, dtype=bool)
+        done[-1] = True
+        data["done"] = done
+        tensors = {}
+        for key, value in data.items():
+            tensor = torch.as_tensor(value)
+            tensors[key] = tensor.to(STORED_DTYPES[key]) if key in STORED_DTYPES else tensor
+        return TensorDict(tensors, batch_size=[length])
+
+
+def _traj_name(index: int) -> str:
+    return f"{TRAJ_PREFIX}{index:06d}"
+
+
+class DemoWriter:
+    """Appends complete trajectories to a dataset folder; reopening the folder resumes it.
+
+    Args:
+        root: the dataset folder (created if missing).
+        meta: task, hand, source, obs_mode and anything else to record; must match an existing folder's.
+    """
+
+    def __init__(self, root: str | os.PathLike[str], meta: dict[str, Any]) -> None:
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        for stale in self.root.glob(f"{TMP_PREFIX}*"):
+            shutil.rmtree(stale, ignore_errors=True)  # a trajectory a killed writer never finished
+        meta_path = self.root / "meta.json"
+        if meta_path.exists():
+            existing = read_meta(self.root)
+            for key in ("task", "hand", "source", "obs_mode"):
+                if key in meta and existing.get(key) != meta[key]:
+                    raise DatasetError(f"{self.root}: holds {key}={existing.get(key)!r}, not {meta[key]!r}")
+            self.meta = {**existing, **meta}
+        else:
+            self.meta = {"format": FORMAT, "version": VERSION, **meta}
+        self._write_meta()
+
+    def trajectory_names(self) -> list[str]:
+        return sorted(p.name for p in self.root.glob(f"{TRAJ_PREFIX}*") if p.is_dir())
+
+    def __len__(self) -> int:
+        return len(self.trajectory_names())
+
+    def seeds(self) -> list[int]:
+        return list(self.meta.get("seeds", []))
+
+    def add(self, trajectory: Trajectory, extra: dict[str, Any] | None = None) -> Path:
+        """Write one complete trajectory (atomically) and update ``meta.json``."""
+        index = len(self)
+        final = self.root / _traj_name(index)
+        tmp = self.root / f"{TMP_PREFIX}{index:06d}-{os.getpid()}"
+        trajectory.to_tensordict(index).memmap(tmp, num_threads=0)
+        (tmp / "traj_info.json").write_text(json.dumps({"seed": trajectory.seed, "length": len(trajectory),
+                                                         **(extra or {})}))
+        os.replace(tmp, final)
+        self.meta.setdefault("seeds", []).append(int(trajectory.seed))
+        self._write_meta()
+        return final
+
+    def _write_meta(self) -> None:
+        names = self.trajectory_names()
+        lengths = [json.loads((self.root / n / "traj_info.json").read_text())["length"] for n in names]
+        seeds = [json.loads((self.root / n / "traj_info.json").read_text())["seed"] for n in names]
+        self.meta.update({"num_trajectories": len(names), "num_steps": int(sum(lengths)), "seeds": seeds})
+        write_atomic(self.root / "meta.json", json.dumps(self.meta, indent=2) + "\n")
+
+    def update_meta(self, **fields: Any) -> None:
+        self.meta.update(fields)
+        self._write_meta()
+
+
+def read_meta(root: str | os.PathLike[str]) -> dict[str, Any]:
+    root = Path(root)
+    path = root / "meta.json"
+    if not root.is_dir():
+        raise DatasetError(f"{root}: no such dataset folder")
+    if not path.is_file():
+        raise DatasetError(f"{root}: not a dexcraft dataset (no meta.json)")
+    try:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DatasetError(f"{path}: unreadable metadata ({err.msg if hasattr(err, 'msg') else err})") from None
+    if meta.get("format") != FORMAT:
+        raise DatasetError(f"{root}: not a dexcraft demo dataset (format {meta.get('format')!r})")
+    if meta.get("version") != VERSION:
+        raise DatasetError(f"{root}: dataset version {meta.get('version')!r}, this reader knows {VERSION}")
+    return meta
+
+
+def _check_file_sizes(path: Path) -> None:
+    """Every memmap file holds exactly the bytes its recorded shape and dtype need (else it was truncated)."""
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        raise DatasetError(f"{path}: truncated or corrupt trajectory (no readable meta.json)") from None
+    for key, entry in meta.items():
+        if not isinstance(entry, dict) or "shape" not in entry or "dtype" not in entry:
+            continue
+        dtype = getattr(torch, str(entry["dtype"]).removeprefix("torch."), None)
+        if not isinstance(dtype, torch.dtype):
+            raise DatasetError(f"{path}: unknown dtype {entry['dtype']!r} for {key!r}")
+        expected = int(np.prod(entry["shape"])) * torch.empty((), dtype=dtype).element_size()
+        file = path / f"{key}.memmap"
+        if not file.is_file() or file.stat().st_size != expected:
+            raise DatasetError(f"{path}: truncated or corrupt trajectory ({key}.memmap)")
+
+
+class DemoDataset:
+    """A validated dataset folder: metadata, per-trajectory access, and one concatenated TensorDict."""
+
+    def __init__(self, root: str | os.PathLike[str], required_keys: tuple[str, ...] = ()) -> None:
+        self.root = Path(root)
+        self.meta = read_meta(self.root)
+        self.names = sorted(p.name for p in self.root.glob(f"{TRAJ_PREFIX}*") if p.is_dir())
+        if len(self.names) != self.meta.get("num_trajectories"):
+            raise DatasetError(f"{self.root}: meta.json lists {self.meta.get('num_trajectories')} trajectories, "
+                               f"the folder holds {len(self.names)}")
+        self.required_keys = tuple(dict.fromkeys(STEP_KEYS + tuple(required_keys)))
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def trajectory(self, index: int) -> TensorDict:
+        """Trajectory ``index`` as a float32 TensorDict [T] (memmapped files read into memory)."""
+        path = self.root / self.names[index]
+        _check_file_sizes(path)
+        try:
+            td = TensorDict.load_memmap(path)
+            td = td.to_tensordict()  # reads every file: a truncated one fails here, not later in training
+        except (RuntimeError, ValueError, OSError, KeyError, json.JSONDecodeError) as err:
+            raise DatasetError(f"{path}: truncated or corrupt trajectory ({type(err).__name__})") from None
+        present = set(td.keys())  # TensorDict has no `in` membership test
+        missing = [key for key in self.required_keys if key not in present]
+        if missing:
+            raise DatasetError(f"{path}: missing keys {missing}")
+        for key in STORED_DTYPES:
+            if key in present:
+                td[key] = td[key].to(torch.float32)
+        return td
+
+    def __iter__(self) -> Iterator[TensorDict]:
+        for i in range(len(self)):
+            yield self.trajectory(i)
+
+    def load_all(self) -> TensorDict:
+        """All trajectories concatenated along time, [sum T]."""
+        if not self.names:
+            raise DatasetError(f"{self.root}: the dataset holds no trajectories")
+        return torch.cat(list(self), dim=0)
+
+    def lengths(self) -> list[int]:
+        return [json.loads((self.root / n / "traj_info.json").read_text())["length"] for n in self.names]
+
+    def bytes_on_disk(self) -> int:
+        return sum(f.stat().st_size for f in self.root.rglob("*") if f.is_file())

@@ -1,0 +1,47 @@
+"""Summaries of a dataset folder (``dexcraft demos inspect``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dexcraft_pb.demos.dataset import DemoDataset
+from dexcraft_pb.demos.subgoals import stage_end_frames
+
+
+def inspect_dataset(root: str | Path) -> dict[str, Any]:
+    ds = DemoDataset(root)
+    lengths, successes, durations, frames = [], [], {0: [], 1: [], 2: []}, []
+    for td in ds:
+        stage = td["stage"].numpy()
+        lengths.append(len(stage))
+        successes.append(bool(td["success"][-1]))
+        for s in durations:
+            durations[s].append(int((stage == s).sum()))
+        frames.append(stage_end_frames(stage))
+    meta = ds.meta
+    attempted = meta.get("attempted_seeds")
+    summary = {
+        "root": str(root),
+        "task": meta.get("task"),
+        "hand": meta.get("hand"),
+        "source": meta.get("source"),
+        "obs_mode": meta.get("obs_mode"),
+        "num_trajectories": len(ds),
+        "num_steps": int(sum(lengths)),
+        "mean_length": float(np.mean(lengths)) if lengths else 0.0,
+        "min_length": int(min(lengths)) if lengths else 0,
+        "max_length": int(max(lengths)) if lengths else 0,
+        "success_rate": float(np.mean(successes)) if successes else 0.0,
+        "mean_stage_steps": {name: float(np.mean(durations[s])) if lengths else 0.0
+                             for s, name in enumerate(("grasp", "align", "trigger"))},
+        "subgoal_frames": frames[:10],
+        "bytes_on_disk": ds.bytes_on_disk(),
+        "bytes_per_trajectory": ds.bytes_on_disk() // max(len(ds), 1),
+    }
+    if attempted:
+        summary["attempted_episodes"] = len(attempted)
+        summary["generation_success_rate"] = len(ds) / len(attempted)
+    return summary

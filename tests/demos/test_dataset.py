@@ -1,0 +1,89 @@
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dexcraft_pb.demos.collect import record_episode, replay
+from dexcraft_pb.demos.dataset import DatasetError, DemoDataset, DemoWriter
+from dexcraft_pb.demos.subgoals import stage_end_frames, subgoal_frames, subgoal_labels
+from dexcraft_pb.registration import make
+
+
+def test_subgoal_labels_on_a_synthetic_trajectory():
+    stage = np.array([0, 0, 0, 1, 1, 2, 2, 2])
+    kp = np.arange(8, dtype=float)[:, None, None] * np.ones((8, 16, 3))
+    np.testing.assert_array_equal(subgoal_frames(stage), [3, 3, 3, 5, 5, 7, 7, 7])
+    goal = subgoal_labels(kp, stage)
+    assert goal[0, 0, 0] == 3 and goal[3, 0, 0] == 5 and goal[7, 0, 0] == 7
+    assert stage_end_frames(stage) == [3, 5, 7]
+    np.testing.assert_array_equal(subgoal_frames(np.zeros(4, int)), [3, 3, 3, 3])  # never grasped
+    with pytest.raises(ValueError, match="non-decreasing"):
+        subgoal_frames(np.array([0, 1, 0]))
+
+
+def _random_policy(seed: int):
+    rng = np.random.default_rng(seed)
+    return lambda obs, info: rng.uniform(-0.05, 0.05, size=22)
+
+
+def _write(tmp_path, n=2, steps=12, obs_mode="pointcloud"):
+    root = tmp_path / "ds"
+    writer = DemoWriter(root, {"task": "lighter", "hand": "leap", "source": "random", "obs_mode": obs_mode})
+    with make("lighter", obs_mode=obs_mode, max_episode_steps=steps) as env:
+        for seed in range(n):
+            traj, _ = record_episode(env, _random_policy(seed), seed)
+            writer.add(traj)
+    return root
+
+
+def test_round_trip_and_slice_windows(tmp_path):
+    from torchrl.data import LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
+
+    root = _write(tmp_path)
+    ds = DemoDataset(root)
+    assert len(ds) == 2 and ds.lengths() == [12, 12]
+    td = ds.load_all()
+    assert td.batch_size[0] == 24 and td["pointcloud"].dtype.is_floating_point
+    assert td["pointcloud"].shape[1:] == (1024, 3) and td["goal_hand_kp"].shape[1:] == (16, 3)
+    assert td["episode"].unique().tolist() == [0, 1]
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(len(td)), batch_size=8,
+                                sampler=SliceSampler(slice_len=4, traj_key="episode"))
+    rb.extend(td)
+    batch = rb.sample().view(-1, 4)
+    assert (batch["episode"] == batch["episode"][:, :1]).all()  # windows never cross trajectories
+    assert ((batch["step"][:, 1:] - batch["step"][:, :-1]) == 1).all()
+
+
+def test_replay_reproduces_observations(tmp_path):
+    root = _write(tmp_path, n=1, steps=10, obs_mode="state")
+    ds = DemoDataset(root)
+    success, observations = replay(ds, 0)
+    stored = ds.trajectory(0)
+    assert success == bool(stored["success"][-1])
+    for t, obs in enumerate(observations):
+        np.testing.assert_array_equal(obs["qpos"], stored["qpos"][t].numpy())
+        np.testing.assert_array_equal(obs["hand_kp"], stored["hand_kp"][t].numpy())
+
+
+def test_truncated_and_foreign_folders_fail_clearly(tmp_path):
+    with pytest.raises(DatasetError, match=r"no meta\.json"):
+        DemoDataset(tmp_path)
+    (tmp_path / "meta.json").write_text(json.dumps({"format": "something-else"}))
+    with pytest.raises(DatasetError, match="not a dexcraft demo dataset"):
+        DemoDataset(tmp_path)
+    root = _write(tmp_path, n=1, steps=5, obs_mode="state")
+    victim = next((root / "traj_000000").rglob("qpos.memmap"))
+    victim.write_bytes(victim.read_bytes()[:10])
+    with pytest.raises(DatasetError, match="truncated or corrupt"):
+        DemoDataset(root).trajectory(0)
+
+
+def test_writer_resumes_and_drops_partial_trajectories(tmp_path):
+    root = _write(tmp_path, n=1, steps=5, obs_mode="state")
+    (root / ".tmp-000001-999").mkdir()  # what a killed writer leaves behind
+    writer = DemoWriter(root, {"task": "lighter", "hand": "leap", "source": "random", "obs_mode": "state"})
+    assert len(writer) == 1 and not list(root.glob(".tmp-*"))
+    with pytest.raises(DatasetError, match="task"):
+        DemoWriter(root, {"task": "pen", "hand": "leap", "source": "random", "obs_mode": "state"})
