@@ -41,7 +41,9 @@ def collect_expert_demos(task: str, num: int, out: str | Path, seed: int = 0, ob
 
     writer = DemoWriter(out, {"task": task, "hand": "leap", "source": "expert", "obs_mode": obs_mode})
     attempted = list(writer.meta.get("attempted_seeds", []))
-    next_seed = max(attempted) + 1 if attempted else seed
+    # Stored trajectories count as attempted even if the run died before recording the attempt.
+    tried = set(attempted) | set(writer.seeds())
+    next_seed = max(tried) + 1 if tried else seed
     max_attempts = max_attempts or 10 * num
     bar = None
     if progress:

@@ -191,3 +191,21 @@ def cmd_demos_inspect(args: argparse.Namespace) -> int:
         print(f"generation success rate {summary['generation_success_rate']:.0%} "
               f"({summary['attempted_episodes']} episodes tried)")
     return 0
+
+
+def cmd_demos_augment(args: argparse.Namespace) -> int:
+    from dexcraft_pb.demos.mimicgen import MimicGenConfig, augment
+
+    try:
+        summary = augment(args.task, args.sources, args.num, args.out, seed=args.seed,
+                          config=MimicGenConfig(interpolation_steps=args.interpolation_steps),
+                          progress=not args.json)
+    except ValueError as err:
+        raise DexcraftError(str(err)) from None
+    if args.json:
+        print_json_last(summary)
+    else:
+        print(f"{summary['num_trajectories']} generated {args.task} demos in {summary['out']}: generation "
+              f"success {summary['generation_success_rate']:.0%} of {summary['attempted']} attempts; "
+              f"failures {summary['failure_reasons']}")
+    return 0
