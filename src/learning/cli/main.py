@@ -101,6 +101,16 @@ def build_parser() -> Parser:
                          help="steps between subtask segments (default: %(default)s, appendix A.3)")
     _json_flag(augment)
     augment.set_defaults(func=sim.cmd_demos_augment)
+    from dexcraft_pb.demos.teleop import KEYMAP_TEXT
+
+    teleop = demos.add_parser("teleop", help="record demos at the keyboard in the PyBullet GUI",
+                              formatter_class=argparse.RawDescriptionHelpFormatter,
+                              description="Drive the robot with the keyboard; recorded episodes replay from "
+                                          "their seed.", epilog="key map:\n" + KEYMAP_TEXT)
+    teleop.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    teleop.add_argument("--out", required=True, help="dataset folder")
+    teleop.add_argument("--seed", type=int, default=0, help="first episode seed (default: %(default)s)")
+    teleop.set_defaults(func=sim.cmd_demos_teleop)
     inspect = demos.add_parser("inspect", help="counts, lengths, success, stage durations, sub-goal frames")
     inspect.add_argument("path", help="dataset folder")
     _json_flag(inspect)

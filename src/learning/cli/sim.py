@@ -209,3 +209,11 @@ def cmd_demos_augment(args: argparse.Namespace) -> int:
               f"success {summary['generation_success_rate']:.0%} of {summary['attempted']} attempts; "
               f"failures {summary['failure_reasons']}")
     return 0
+
+
+def cmd_demos_teleop(args: argparse.Namespace) -> int:
+    from dexcraft_pb.demos.teleop import run_teleop
+
+    summary = run_teleop(args.task, args.out, seed=args.seed)
+    print(f"saved {summary['saved']} episodes; {summary['num_trajectories']} in {summary['out']}")
+    return 0
