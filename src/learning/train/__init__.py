@@ -1,0 +1,1 @@
+"""Training: one loop for every policy (progress bar, EMA, atomic checkpoints, exact resume, loss curves)."""
