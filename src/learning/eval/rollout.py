@@ -1,0 +1,162 @@
+"""Evaluate a policy on seeded episodes, in parallel worker processes, and write ``eval_info.json``.
+
+A policy is built in each worker by a picklable factory ``factory(env) -> policy`` where the policy has
+``reset()`` and ``act(obs, info) -> action (22,)``. Episode ``i`` always uses seed ``seed + i`` and results
+are sorted by seed, so the output does not depend on the number of workers.
+
+``eval_info.json`` follows the layout LeRobot users know: ``per_episode`` (one record per episode) and
+``aggregated`` with ``pc_success`` (percent), ``stage_rates`` (grasp, align, trigger), ``ci95`` (the Wilson
+95% interval of the success rate, in percent), mean rewards and timings; GIFs of the first episodes go to
+``videos/`` and are listed in ``video_paths``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dexcraft_pb.registration import make
+from dexcraft_pb.sim.urdf import write_atomic
+
+PolicyFactory = Callable[[Any], Any]
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95% for the default z)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def run_policy_episode(env: Any, policy: Any, seed: int, frames: list[np.ndarray] | None = None) -> dict[str, Any]:
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    reached = {"grasp": False, "align": False, "trigger": False}
+    rewards = []
+    if frames is not None:
+        frames.append(env.render())
+    while True:
+        action = policy.act(obs, info)
+        obs, reward, terminated, truncated, info = env.step(action)
+        rewards.append(reward)
+        reached["grasp"] |= info["grasp"]
+        reached["align"] |= info["grasp"] and info["align"]
+        reached["trigger"] |= info["success"]
+        if frames is not None and len(rewards) % 2 == 0:
+            frames.append(env.render())
+        if terminated or truncated:
+            break
+    furthest = "trigger" if reached["trigger"] else "align" if reached["align"] else (
+        "grasp" if reached["grasp"] else "none")
+    reason = info["fail_reason"] or ("" if info["success"] else {
+        "none": "no_grasp", "grasp": "not_aligned", "align": "not_triggered"}[furthest])
+    return {"seed": seed, "success": bool(info["success"]), "furthest_stage": furthest, "stages": reached,
+            "length": len(rewards), "fail_reason": reason, "sum_reward": float(np.sum(rewards)),
+            "max_reward": float(np.max(rewards))}
+
+
+def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, workers: int = 1,
+             out_dir: str | Path | None = None, n_videos: int = 2,
+             meta: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run ``episodes`` seeded episodes with ``workers`` processes; returns (and writes) the eval info."""
+    seeds = list(range(seed, seed + episodes))
+    workers = max(1, min(workers, episodes))
+    video_dir = str(Path(out_dir) / "videos") if out_dir is not None and n_videos > 0 else None
+    video_seeds = set(seeds[:n_videos]) if video_dir else set()
+    # Round-robin split; the first n_videos seeds record GIFs (in whichever worker runs them).
+    chunks = [seeds[i::workers] for i in range(workers)]
+    jobs = [(task, factory, chunk, video_dir if set(chunk) & video_seeds else None, n_videos)
+            for chunk in chunks]
+    start = time.perf_counter()
+    if workers == 1:
+        parts = [_run_chunk(jobs[0], video_seeds)]
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            parts = pool.starmap(_run_chunk, [(job, video_seeds) for job in jobs])
+    elapsed = time.perf_counter() - start
+    results = sorted((r for part in parts for r in part), key=lambda r: r["seed"])
+    n = len(results)
+    k = sum(r["success"] for r in results)
+    lo, hi = wilson_interval(k, n)
+    info = {
+        "task": task,
+        "seeds": seeds,
+        **(meta or {}),
+        "per_episode": [{"episode_ix": i, **r} for i, r in enumerate(results)],
+        "aggregated": {
+            "n_episodes": n,
+            "pc_success": 100.0 * k / n,
+            "ci95": [100.0 * lo, 100.0 * hi],
+            "stage_rates": {s: float(np.mean([r["stages"][s] for r in results]))
+                            for s in ("grasp", "align", "trigger")},
+            "avg_sum_reward": float(np.mean([r["sum_reward"] for r in results])),
+            "avg_max_reward": float(np.mean([r["max_reward"] for r in results])),
+            "mean_length": float(np.mean([r["length"] for r in results])),
+            "eval_s": round(elapsed, 2),
+            "eval_ep_s": round(elapsed / n, 3),
+        },
+        "video_paths": [r["video"] for r in results if "video" in r],
+    }
+    if out_dir is not None:
+        write_atomic(Path(out_dir) / "eval_info.json", json.dumps(info, indent=2) + "\n")
+    return info
+
+
+def _run_chunk(job: tuple[str, PolicyFactory, list[int], str | None, int], video_seeds: set[int]) -> list[dict]:
+    task, factory, seeds, video_dir, _ = job
+    import torch
+
+    torch.set_num_threads(1)
+    from learning.cli.sim import write_gif
+
+    results = []
+    with make(task) as env:
+        policy = factory(env)
+        for s in seeds:
+            frames: list[np.ndarray] | None = [] if (video_dir and s in video_seeds) else None
+            result = run_policy_episode(env, policy, s, frames)
+            if frames:
+                path = Path(video_dir) / f"eval_episode_{s}.gif"
+                write_gif(frames, path)
+                result["video"] = str(path)
+            results.append(result)
+    return results
+
+
+class ExpertPolicy:
+    """The task's scripted expert behind the policy interface (a baseline and a test of the evaluator)."""
+
+    def __init__(self, env: Any) -> None:
+        from dexcraft_pb.experts import expert_for
+
+        self.expert = expert_for(env.task_name)(env)
+
+    def reset(self) -> None:
+        self.expert.reset()
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        return self.expert.act(obs, info)
+
+
+class ZeroPolicy:
+    """Holds still (a baseline that must never succeed)."""
+
+    def __init__(self, env: Any) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        return np.zeros(22)

@@ -1,0 +1,29 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from learning.eval.rollout import ZeroPolicy, evaluate, wilson_interval
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(50, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
+    lo, hi = wilson_interval(0, 20)
+    assert lo == 0.0 and hi == pytest.approx(0.1611, abs=1e-3)
+    assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
+
+
+def test_eval_info_layout_and_worker_independence(tmp_path):
+    one = evaluate("pen", ZeroPolicy, episodes=3, seed=5, workers=1, out_dir=tmp_path / "a", n_videos=1,
+                   meta={"policy": "zero"})
+    two = evaluate("pen", ZeroPolicy, episodes=3, seed=5, workers=2, out_dir=tmp_path / "b", n_videos=0)
+    saved = json.loads((tmp_path / "a" / "eval_info.json").read_text())
+    assert saved["aggregated"]["pc_success"] == 0.0 and saved["policy"] == "zero"
+    assert set(saved["aggregated"]["stage_rates"]) == {"grasp", "align", "trigger"}
+    assert len(saved["aggregated"]["ci95"]) == 2 and len(saved["per_episode"]) == 3
+    assert saved["per_episode"][0]["seed"] == 5 and saved["per_episode"][0]["fail_reason"] == "no_grasp"
+    assert len(saved["video_paths"]) == 1 and (tmp_path / "a" / "videos" / "eval_episode_5.gif").is_file()
+    strip = lambda info: [{k: v for k, v in r.items() if k != "video"} for r in info["per_episode"]]  # noqa: E731
+    assert strip(one) == strip(two)  # the number of workers does not change the result
