@@ -1,0 +1,464 @@
+"""Goal-conditioned diffusion policy core (the paper's low level): Act3D encoder + FiLM 1-D UNet + DDPM/DDIM.
+
+Conventions:
+- Actions are expected normalised to ``[-1, 1]`` per channel (the caller's normaliser); ``clip_sample``
+  clips the predicted clean chunk to that range during sampling. Observations enter in metres / raw units,
+  unnormalised, because the rotary encoding needs metric positions.
+- A chunk is ``[B, H, Da]`` with ``H = horizon`` steps starting at the oldest observation step; the steps to
+  execute are ``actions[:, model.action_slice]`` (``n_obs_steps - 1`` up to ``+ n_action_steps``), as in DP
+  and DP3.
+- Training predicts (by default) the noise added by diffusers' ``DDPMScheduler`` (100 steps, squared-cosine
+  betas); sampling runs diffusers' ``DDIMScheduler`` on the same betas with 10 deterministic (eta = 0) steps.
+  The noise schedule math is entirely the library's.
+"""
+
+from __future__ import annotations
+
+import functools
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import torch
+from diffusers import DDIMScheduler, DDPMScheduler
+from diffusers.optimization import get_cosine_schedule_with_warmup
+from torch import Tensor, nn
+from torch.nn import functional
+from torch.optim.lr_scheduler import LambdaLR
+from torch.optim.swa_utils import AveragedModel
+
+from learning.modules.act3d_encoder import Act3DEncoder, Act3DEncoderConfig
+from learning.modules.unet1d import ConditionalUnet1D
+
+__all__ = [
+    "GoalConditionedDiffusion",
+    "GoalDiffusionConfig",
+    "bench_low_level",
+    "ema_decay",
+    "make_ema",
+    "make_optimizer_and_scheduler",
+]
+
+
+@dataclass
+class GoalDiffusionConfig:
+    """Everything that defines the low-level policy network, its noise schedule and its optimiser.
+
+    Field defaults are the paper's values (appendix B.2, Table ``low_level_hparams``); use :meth:`paper` or
+    :meth:`laptop` rather than the bare constructor.
+
+    Attributes:
+        action_dim: ``Da``: 22 (6-D end-effector delta + 16 LEAP joints) or 28 (canonical Shadow space).
+        horizon: predicted chunk length ``H``.
+        n_obs_steps: observation steps ``To`` the condition is built from.
+        n_action_steps: steps of each chunk that are executed.
+        encoder: observation encoder widths.
+        down_dims, kernel_size, n_groups, step_embed_dim: UNet shape.
+        num_train_timesteps, beta_schedule, clip_sample: DDPM training schedule (shared by the DDIM sampler).
+        num_inference_steps: DDIM steps per chunk.
+        prediction_type: what the UNet is trained to predict, in diffusers' terms: ``"epsilon"`` (the noise;
+            default), ``"sample"`` (the clean chunk, as DP3 / ArticuBot configure it) or ``"v_prediction"``.
+            Measured on one memorised 16 x 4 window after 500 training steps, mean abs error of 10 DDIM steps:
+            0.091 with epsilon (each sample either nearly exact or off by 0.1-0.3; the same weights give 0.029
+            with 50 DDIM steps and 0.008 with 100 ancestral DDPM steps), 0.002 with sample.
+        timestep_spacing: diffusers' DDIM step placement. ``"leading"`` (t = 90, 80, ..., 0; the library
+            default, as in DP and DP3) starts where the squared-cosine schedule keeps ``alpha_bar = 0.02``.
+            ``"trailing"`` (99, ..., 9) starts where ``alpha_bar = 2.4e-7``: matched to pure noise, but with
+            epsilon prediction the first clean-chunk estimate divides the noise error by
+            ``sqrt(alpha_bar) = 5e-4`` and is mere clipping. Measured on a memorised window (1500 steps,
+            32 samples): mean abs error 0.017 leading, 0.026 trailing, 0.057 linspace.
+        lr, betas, weight_decay, warmup_steps: AdamW and the cosine learning-rate schedule.
+        ema_power, ema_inv_gamma, ema_max_decay: EMA decay warm-up (see :func:`ema_decay`).
+    """
+
+    action_dim: int = 22
+    horizon: int = 16
+    n_obs_steps: int = 2
+    n_action_steps: int = 4
+    encoder: Act3DEncoderConfig = field(default_factory=Act3DEncoderConfig)
+    down_dims: tuple[int, ...] = (512, 1024, 2048)
+    kernel_size: int = 5
+    n_groups: int = 8
+    step_embed_dim: int = 128
+    num_train_timesteps: int = 100
+    num_inference_steps: int = 10
+    beta_schedule: str = "squaredcos_cap_v2"
+    clip_sample: bool = True
+    prediction_type: str = "epsilon"
+    timestep_spacing: str = "leading"
+    lr: float = 1e-4
+    betas: tuple[float, float] = (0.95, 0.999)
+    weight_decay: float = 1e-6
+    warmup_steps: int = 500
+    ema_power: float = 0.75
+    ema_inv_gamma: float = 1.0
+    ema_max_decay: float = 0.9999
+
+    @classmethod
+    def paper(
+        cls, action_dim: int = 22, num_keypoints: int = 16, state_dim: int = 73, point_feature_dim: int = 0
+    ) -> GoalDiffusionConfig:
+        """The paper's low level: UNet 512/1024/2048 (~260 M params), encoder output 64, state MLP [64, 64].
+
+        The encoder's attention widths are not given in the paper; they follow ArticuBot's Act3D encoder
+        (60 channels, 3 heads, 2 layers per cross-attention).
+        """
+        encoder = Act3DEncoderConfig(
+            state_dim=state_dim,
+            num_keypoints=num_keypoints,
+            point_feature_dim=point_feature_dim,
+            embed_dim=60,
+            num_heads=3,
+            scene_layers=2,
+            goal_layers=2,
+            out_dim=64,
+            state_mlp_dims=(64, 64),
+        )
+        # DP3, which the paper's low level modifies, predicts the clean chunk ("sample"); with 10 DDIM steps it
+        # reproduced a memorised chunk to 0.002 where epsilon prediction left 0.09 (see ``prediction_type``).
+        return cls(action_dim=action_dim, encoder=encoder, down_dims=(512, 1024, 2048), prediction_type="sample")
+
+    @classmethod
+    def laptop(
+        cls, action_dim: int = 22, num_keypoints: int = 16, state_dim: int = 73, point_feature_dim: int = 0
+    ) -> GoalDiffusionConfig:
+        """CPU-sized low level; everything but the network sizes is the paper's.
+
+        Chosen by measuring candidates with :func:`bench_low_level` on a 2-core x86-64 laptop-class machine
+        (torch 2.13 CPU, AVX-512): one thread, batch 1, 1024 scene points, 16 keypoints, 2 observation steps,
+        horizon 16, 10 DDIM steps; encoder once per chunk. Best of 4 interleaved rounds, each a median of 7
+        calls (the machine was shared, so medians ran up to 2x higher). Training: batch 32, one thread.
+
+        ===============  =======================  ======  ==========  ========  ========  ==========
+        UNet down dims   encoder (width, layers)  params  encoder ms  chunk ms  chunk ms  train
+                                                                      Da 22     Da 28     samples/s
+        ===============  =======================  ======  ==========  ========  ========  ==========
+        32, 64, 128      48, 1 + 1                1.92 M  2.1         23.0      24.9      150
+        **64, 128**      **48, 1 + 1**            1.76 M  2.2         20.0      21.1      152
+        96, 192          48, 1 + 1                3.21 M  2.3         27.6      ~28-37    131
+        48, 96, 192      48, 1 + 1                3.50 M  2.2         32.8      35.0      137
+        64, 128, 256     48, 1 + 1                5.57 M  2.3         43-53     44.7      121
+        128, 256, 512    48, 1 + 1                18.8 M  2.3         136       145       67
+        64, 128          60, 2 + 2 (ArticuBot)    1.86 M  5.0         23.5      23.6      61
+        64, 128          96, 1 + 1                1.94 M  3.7         22.5      23.0      56
+        512, 1024, 2048  60, 2 + 2 (paper)        263 M   4.9         2142      -         1.3 (b. 8)
+        ===============  =======================  ======  ==========  ========  ========  ==========
+
+        At batch 1 a denoising pass is bound by per-op overhead and weight reads, so the chunk time follows
+        the UNet's depth and size; the encoder is cheap at inference but dominates training (the wider or
+        deeper encoders cut training throughput 2.5x for no inference gain). The chosen row keeps the low
+        level near the 20 ms that a < 50 ms high + low call leaves it, and trains at ~150 samples/s on one
+        thread (~220 on two).
+        """
+        encoder = Act3DEncoderConfig(
+            state_dim=state_dim,
+            num_keypoints=num_keypoints,
+            point_feature_dim=point_feature_dim,
+            embed_dim=48,
+            num_heads=2,
+            scene_layers=1,
+            goal_layers=1,
+            point_mlp_dims=(48,),
+            out_dim=64,
+            state_mlp_dims=(64, 64),
+        )
+        return cls(action_dim=action_dim, encoder=encoder, down_dims=(64, 128), prediction_type="sample")
+
+    def __post_init__(self) -> None:
+        if self.prediction_type not in ("epsilon", "sample", "v_prediction"):
+            raise ValueError(f"unknown prediction_type {self.prediction_type!r}")
+        multiple = 2 ** (len(self.down_dims) - 1)
+        if self.horizon % multiple:
+            raise ValueError(f"horizon {self.horizon} must be a multiple of {multiple} for {self.down_dims}")
+        if self.n_obs_steps - 1 + self.n_action_steps > self.horizon:
+            raise ValueError("n_obs_steps - 1 + n_action_steps must fit in the horizon")
+
+
+class GoalConditionedDiffusion(nn.Module):
+    """Low-level policy network: ``(observations, sub-goal) -> action chunk [B, H, Da]`` by DDIM sampling."""
+
+    def __init__(self, config: GoalDiffusionConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.encoder = Act3DEncoder(config.encoder)
+        self.unet = ConditionalUnet1D(
+            action_dim=config.action_dim,
+            global_cond_dim=config.n_obs_steps * self.encoder.feature_dim,
+            down_dims=config.down_dims,
+            kernel_size=config.kernel_size,
+            n_groups=config.n_groups,
+            step_embed_dim=config.step_embed_dim,
+        )
+        schedule = {
+            "num_train_timesteps": config.num_train_timesteps,
+            "beta_schedule": config.beta_schedule,
+            "clip_sample": config.clip_sample,
+            "prediction_type": config.prediction_type,
+        }
+        self.noise_scheduler = DDPMScheduler(**schedule)
+        self.sampler = DDIMScheduler(**schedule, timestep_spacing=config.timestep_spacing)
+
+    @property
+    def action_slice(self) -> slice:
+        """Steps of a sampled chunk to execute: from the current observation step, ``n_action_steps`` long."""
+        start = self.config.n_obs_steps - 1
+        return slice(start, start + self.config.n_action_steps)
+
+    def encode(
+        self,
+        pointcloud: Tensor,
+        hand_kp: Tensor,
+        goal_hand_kp: Tensor,
+        state: Tensor,
+        point_features: Tensor | None = None,
+    ) -> Tensor:
+        """Observation condition ``[B, To * feature_dim]``.
+
+        Args:
+            pointcloud: ``[B, To, N, 3]`` scene points (metres).
+            hand_kp: ``[B, To, K, 3]`` current hand keypoints.
+            goal_hand_kp: ``[B, K, 3]`` or ``[B, To, K, 3]`` sub-goal keypoints.
+            state: ``[B, To, Ds]`` proprioception.
+            point_features: optional ``[B, To, N, F]`` per-point channels.
+        """
+        if pointcloud.dim() != 4 or pointcloud.shape[1] != self.config.n_obs_steps:
+            raise ValueError(
+                f"pointcloud must be [B, {self.config.n_obs_steps}, N, 3], got {tuple(pointcloud.shape)}"
+            )
+        return self.encoder(pointcloud, hand_kp, goal_hand_kp, state, point_features)
+
+    def compute_loss(
+        self,
+        action: Tensor,
+        pointcloud: Tensor,
+        hand_kp: Tensor,
+        goal_hand_kp: Tensor,
+        state: Tensor,
+        point_features: Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """Denoising loss: MSE between the UNet output and its target (the added noise for epsilon).
+
+        Args:
+            action: ``[B, H, Da]`` normalised action chunk.
+            pointcloud, hand_kp, goal_hand_kp, state, point_features: as in :meth:`encode`.
+            generator: optional source of the noise and diffusion steps (for reproducible losses).
+
+        Returns:
+            Scalar loss.
+        """
+        B = action.shape[0]
+        if action.shape[1:] != (self.config.horizon, self.config.action_dim):
+            expected = f"[B, {self.config.horizon}, {self.config.action_dim}]"
+            raise ValueError(f"action must be {expected}, got {tuple(action.shape)}")
+        cond = self.encode(pointcloud, hand_kp, goal_hand_kp, state, point_features)
+        noise = torch.randn(action.shape, generator=generator, device=action.device, dtype=action.dtype)
+        steps = torch.randint(
+            0, self.config.num_train_timesteps, (B,), generator=generator, device=action.device
+        )
+        noisy = self.noise_scheduler.add_noise(action, noise, steps)
+        if self.config.prediction_type == "epsilon":
+            target = noise
+        elif self.config.prediction_type == "sample":
+            target = action
+        else:
+            target = self.noise_scheduler.get_velocity(action, noise, steps)
+        return functional.mse_loss(self.unet(noisy, steps, cond), target)
+
+    def sample_actions(
+        self,
+        pointcloud: Tensor,
+        hand_kp: Tensor,
+        goal_hand_kp: Tensor,
+        state: Tensor,
+        point_features: Tensor | None = None,
+        generator: torch.Generator | None = None,
+        num_inference_steps: int | None = None,
+    ) -> Tensor:
+        """Sample a normalised action chunk by DDIM (eta = 0).
+
+        Args:
+            pointcloud, hand_kp, goal_hand_kp, state, point_features: as in :meth:`encode`.
+            generator: source of the initial noise; the same seed gives the same chunk.
+            num_inference_steps: DDIM steps; ``config.num_inference_steps`` when None.
+
+        Returns:
+            ``[B, H, Da]`` in ``[-1, 1]``, without autograd history.
+        """
+        # inference_mode is ~6% faster than no_grad at batch 1; the clone outside it hands back an ordinary
+        # tensor, so callers may still modify the result in place.
+        with torch.inference_mode():
+            cond = self.encode(pointcloud, hand_kp, goal_hand_kp, state, point_features)
+            B = cond.shape[0]
+            shape = (B, self.config.horizon, self.config.action_dim)
+            x = torch.randn(shape, generator=generator, device=cond.device, dtype=cond.dtype)
+            self.sampler.set_timesteps(
+                num_inference_steps or self.config.num_inference_steps, device=cond.device
+            )
+            cond_film = self.unet.condition_film(cond)  # once per chunk, not once per denoising step
+            for t in self.sampler.timesteps:
+                prediction = self.unet.denoise(x, t, cond_film)
+                x = self.sampler.step(prediction, t, x, generator=generator).prev_sample
+        return x.clone()
+
+
+# ------------------------------------------------------------------------------------------------------------
+# EMA
+#
+# torch.optim.swa_utils.AveragedModel is used rather than diffusers' EMAModel: it is part of torch itself (no
+# API drift between diffusers releases, whose EMAModel signature has changed more than once), it holds a
+# complete, runnable copy of the module (``ema.module.sample_actions(...)`` works directly and its buffers
+# follow the live model), and its state_dict goes into a checkpoint like any module's.
+# ------------------------------------------------------------------------------------------------------------
+
+
+def ema_decay(step: int, power: float = 0.75, inv_gamma: float = 1.0, max_decay: float = 0.9999) -> float:
+    """Power warm-up EMA decay ``1 - (1 + step / inv_gamma) ** -power``, clamped to ``[0, max_decay]``.
+
+    Early in training the average follows the weights closely (decay 0.41 at step 1, 0.97 at step 100 for
+    power 0.75) and only approaches ``max_decay`` after about 2e5 updates.
+    """
+    if step <= 0:
+        return 0.0
+    return min(max_decay, max(0.0, 1.0 - (1.0 + step / inv_gamma) ** -power))
+
+
+def _ema_update(
+    averaged: Sequence[Tensor],
+    current: Sequence[Tensor],
+    num_averaged: Tensor | int,
+    *,
+    power: float,
+    inv_gamma: float,
+    max_decay: float,
+) -> None:
+    """``multi_avg_fn`` for AveragedModel: ``avg <- decay * avg + (1 - decay) * current`` in place."""
+    weight = 1.0 - ema_decay(int(num_averaged), power, inv_gamma, max_decay)
+    for avg, cur in zip(averaged, current, strict=True):
+        avg.lerp_(cur, weight)
+
+
+def make_ema(model: nn.Module, config: GoalDiffusionConfig) -> AveragedModel:
+    """EMA copy of ``model``; call ``ema.update_parameters(model)`` after every optimiser step.
+
+    The first call copies the weights; the n-th later call averages with ``ema_decay(n)``.
+    """
+    update = functools.partial(
+        _ema_update, power=config.ema_power, inv_gamma=config.ema_inv_gamma, max_decay=config.ema_max_decay
+    )
+    return AveragedModel(model, multi_avg_fn=update)
+
+
+def make_optimizer_and_scheduler(
+    model: nn.Module, config: GoalDiffusionConfig, total_steps: int
+) -> tuple[torch.optim.AdamW, LambdaLR]:
+    """AdamW over all parameters, cosine schedule with linear warm-up (``scheduler.step()`` per batch)."""
+    params = list(model.parameters())
+    # The fused kernel updates all ~150 tensors in one call: ~4x faster than the per-tensor loop on CPU.
+    fused = all(p.device.type in ("cpu", "cuda") for p in params)
+    optimizer = torch.optim.AdamW(
+        params, lr=config.lr, betas=config.betas, weight_decay=config.weight_decay, fused=fused
+    )
+    scheduler = get_cosine_schedule_with_warmup(
+        optimizer, num_warmup_steps=min(config.warmup_steps, total_steps), num_training_steps=total_steps
+    )
+    return optimizer, scheduler
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Benchmark
+# ------------------------------------------------------------------------------------------------------------
+
+
+def _synthetic_batch(
+    config: GoalDiffusionConfig, batch: int, num_points: int, seed: int
+) -> dict[str, Tensor]:
+    """Random inputs of the right shapes and plausible metric ranges (a 0.5 m workspace)."""
+    g = torch.Generator().manual_seed(seed)
+    c, To = config.encoder, config.n_obs_steps
+    out = {
+        "pointcloud": torch.rand(batch, To, num_points, 3, generator=g) * 0.5,
+        "hand_kp": torch.rand(batch, To, c.num_keypoints, 3, generator=g) * 0.5,
+        "goal_hand_kp": torch.rand(batch, c.num_keypoints, 3, generator=g) * 0.5,
+        "state": torch.randn(batch, To, c.state_dim, generator=g),
+    }
+    if c.point_feature_dim:
+        out["point_features"] = torch.rand(batch, To, num_points, c.point_feature_dim, generator=g)
+    return out
+
+
+def _median_ms(fn: Callable[[], object], repeats: int, warmup: int) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+def bench_low_level(
+    config: GoalDiffusionConfig,
+    threads: int = 1,
+    num_points: int = 1024,
+    repeats: int = 10,
+    train_batch_size: int = 0,
+    train_repeats: int = 5,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Time one low-level policy call on this CPU (medians over ``repeats``, after warm-up).
+
+    Args:
+        config: network to build (random weights).
+        threads: torch intra-op threads during the measurement (restored afterwards).
+        num_points: scene points per observation step.
+        repeats: timed repetitions per figure.
+        train_batch_size: when > 0, also time training steps (loss, backward, AdamW step) at this batch size.
+        train_repeats: timed training steps.
+        seed: seed of the weights and inputs.
+
+    Returns:
+        ``params`` (total), ``encoder_params``, ``unet_params``, ``encoder_ms`` (batch 1, To steps),
+        ``unet_ms`` (one denoising pass, condition term precomputed), ``chunk_ms`` (encoder once + all DDIM
+        steps, batch 1), ``threads``, and with training ``train_step_ms`` and ``train_samples_per_s``.
+    """
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with torch.random.fork_rng():  # seeded weights without disturbing the caller's global RNG
+            torch.manual_seed(seed)
+            model = GoalConditionedDiffusion(config).eval()
+        obs = _synthetic_batch(config, 1, num_points, seed)
+        gen = torch.Generator().manual_seed(seed)
+        with torch.no_grad():
+            cond_film = model.unet.condition_film(model.encode(**obs))
+            x = torch.randn(1, config.horizon, config.action_dim)
+            t = torch.tensor([config.num_train_timesteps - 1])
+            result: dict[str, float] = {
+                "params": float(sum(p.numel() for p in model.parameters())),
+                "encoder_params": float(sum(p.numel() for p in model.encoder.parameters())),
+                "unet_params": float(sum(p.numel() for p in model.unet.parameters())),
+                "threads": float(threads),
+                "encoder_ms": _median_ms(lambda: model.encode(**obs), repeats, 2),
+                "unet_ms": _median_ms(lambda: model.unet.denoise(x, t, cond_film), repeats, 2),
+                "chunk_ms": _median_ms(lambda: model.sample_actions(**obs, generator=gen), repeats, 2),
+            }
+        if train_batch_size > 0:
+            model.train()
+            batch = _synthetic_batch(config, train_batch_size, num_points, seed + 1)
+            action = torch.rand(train_batch_size, config.horizon, config.action_dim, generator=gen) * 2 - 1
+            optimizer, _ = make_optimizer_and_scheduler(model, config, total_steps=1000)
+
+            def train_step() -> None:
+                optimizer.zero_grad(set_to_none=True)
+                model.compute_loss(action, **batch, generator=gen).backward()
+                optimizer.step()
+
+            step_ms = _median_ms(train_step, train_repeats, 1)
+            result["train_step_ms"] = step_ms
+            result["train_samples_per_s"] = train_batch_size / (step_ms / 1e3)
+        return result
+    finally:
+        torch.set_num_threads(previous_threads)
