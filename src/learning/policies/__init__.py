@@ -1,0 +1,1 @@
+"""Policies: one folder per policy (``config.py`` dataclass + ``model.py``), composed by ``hierarchical.py``."""

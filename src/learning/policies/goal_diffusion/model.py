@@ -1,0 +1,80 @@
+"""The low-level policy: normalisation + augmentation around ``GoalConditionedDiffusion``.
+
+Batch layout (``learning.data.keys``): ``obs/*`` (B, To, ...), ``action`` (B, H, Da), ``goal_hand_kp`` (B, K, 3).
+Actions and the 73-D state are min-max normalised to [-1, 1] with ranges fitted on the training data and
+stored as buffers (so they travel in the checkpoint); point clouds stay in metres (the rotary encoding's
+wavelengths are in metres).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import Tensor, nn
+
+from learning.data.keys import ACTION, GOAL_HAND_KP, OBS, STATE_DIM
+from learning.data.normalizer import MinMaxNormalizer
+from learning.data.windows import state_vector
+from learning.modules.diffusion import GoalConditionedDiffusion
+from learning.policies.goal_diffusion.config import GoalDiffusionPolicyConfig
+
+
+class GoalDiffusionPolicy(nn.Module):
+    """(observation window, sub-goal keypoints) -> action chunk."""
+
+    def __init__(self, config: GoalDiffusionPolicyConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.net = GoalConditionedDiffusion(config.network)
+        self.action_norm = MinMaxNormalizer(config.action_dim)
+        self.state_norm = MinMaxNormalizer(STATE_DIM)
+
+    @torch.no_grad()
+    def fit_normalizers(self, data: TensorDictBase) -> None:
+        """Fit action and state ranges on the training frames (a TensorDict [N] of stored steps)."""
+        real = ~data["is_pad"] if "is_pad" in set(data.keys()) else slice(None)  # no `in` on a TensorDict
+        self.action_norm.fit(data[ACTION][real].to(torch.float32))
+        self.state_norm.fit(state_vector(data[real]))
+
+    def _inputs(self, obs: TensorDictBase, goal: Tensor, train: bool) -> dict[str, Tensor]:
+        points = obs["pointcloud"].to(torch.float32)
+        if train and self.config.pointcloud_noise > 0:
+            points = points + self.config.pointcloud_noise * torch.randn_like(points)
+        features = obs["point_labels"].to(torch.float32) if self.config.use_point_labels else None
+        return {
+            "pointcloud": points,
+            "hand_kp": obs["hand_kp"].to(torch.float32),
+            "goal_hand_kp": goal.to(torch.float32),
+            "state": self.state_norm.normalize(state_vector(obs)),
+            "point_features": features,
+        }
+
+    def compute_loss(self, batch: TensorDictBase) -> Tensor:
+        action = self.action_norm.normalize(batch[ACTION].to(torch.float32))
+        return self.net.compute_loss(action, **self._inputs(batch[OBS], batch[GOAL_HAND_KP], train=True))
+
+    def predict_chunk(self, obs: TensorDictBase, goal_hand_kp: Tensor,
+                      generator: torch.Generator | None = None) -> Tensor:
+        """(B, n_action, Da) actions to execute, in physical units."""
+        chunk = self.net.sample_actions(**self._inputs(obs, goal_hand_kp, train=False), generator=generator)
+        return self.action_norm.unnormalize(chunk[:, self.net.action_slice])
+
+
+def as_td_module(policy: GoalDiffusionPolicy) -> TensorDictModule:
+    """The policy as a TensorDictModule: in ``obs`` (window) + ``goal_hand_kp``, out ``action_chunk``."""
+
+    class _Wrapper(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.policy = policy
+
+        def forward(self, pointcloud: Tensor, point_labels: Tensor, hand_kp: Tensor, qpos: Tensor, qvel: Tensor,
+                    prev_target: Tensor, eef_pose: Tensor, goal: Tensor) -> Tensor:
+            obs = TensorDict({"pointcloud": pointcloud, "point_labels": point_labels, "hand_kp": hand_kp,
+                              "qpos": qpos, "qvel": qvel, "prev_target": prev_target, "eef_pose": eef_pose},
+                             batch_size=pointcloud.shape[:1])
+            return self.policy.predict_chunk(obs, goal)
+
+    keys = ["pointcloud", "point_labels", "hand_kp", "qpos", "qvel", "prev_target", "eef_pose"]
+    return TensorDictModule(_Wrapper(), in_keys=[(OBS, k) for k in keys] + [GOAL_HAND_KP], out_keys=["action_chunk"])

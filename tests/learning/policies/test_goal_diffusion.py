@@ -1,0 +1,64 @@
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dexcraft_pb.demos.collect import record_episode
+from dexcraft_pb.demos.dataset import DemoWriter
+from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.registration import make
+from learning.train.low_level import load_low_level, train_low_level
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    root = tmp_path_factory.mktemp("demos")
+    writer = DemoWriter(root, {"task": "lighter", "hand": "leap", "source": "random", "obs_mode": "pointcloud"})
+    with make("lighter", obs_mode="pointcloud", max_episode_steps=20) as env:
+        for seed in range(2):
+            rng = np.random.default_rng(seed)
+            traj, _ = record_episode(env, lambda o, i, r=rng: r.uniform(-0.05, 0.05, 22), seed)
+            writer.add(traj)
+    return root
+
+
+def test_low_level_trains_loads_and_predicts(demos, tmp_path):
+    summary = train_low_level("lighter", demos, tmp_path / "run", steps=30, batch_size=4, progress=False)
+    assert summary["done"] and np.isfinite(summary["final_loss"])
+    rows = (tmp_path / "run" / "loss.csv").read_text().strip().splitlines()[1:]
+    losses = [float(r.split(",")[1]) for r in rows]
+    assert losses[-1] < losses[0]
+    policy = load_low_level(tmp_path / "run", task="lighter")
+    from dexcraft_pb.demos.dataset import DemoDataset
+    from learning.data.windows import DemoWindows
+
+    batch = DemoWindows(DemoDataset(demos), batch_size=2).sample()
+    chunk = policy.predict_chunk(batch["obs"], batch["goal_hand_kp"], generator=torch.Generator().manual_seed(0))
+    again = policy.predict_chunk(batch["obs"], batch["goal_hand_kp"], generator=torch.Generator().manual_seed(0))
+    assert chunk.shape == (2, 4, 22) and torch.equal(chunk, again)
+    with pytest.raises(DexcraftError, match="trained on 'lighter'"):
+        load_low_level(tmp_path / "run", task="pen")
+
+
+def test_bad_demo_folders(demos, tmp_path):
+    with pytest.raises(DexcraftError, match="not 'pen'"):
+        train_low_level("pen", demos, tmp_path / "x", steps=1, progress=False)
+    meta = json.loads((demos / "meta.json").read_text())
+    other = tmp_path / "shadow"
+    other.mkdir()
+    (other / "meta.json").write_text(json.dumps({**meta, "hand": "shadow", "num_trajectories": 0}))
+    with pytest.raises(DexcraftError, match="'shadow'-hand"):
+        train_low_level("lighter", other, tmp_path / "y", steps=1, progress=False)
+
+
+def test_demos_without_point_clouds_are_refused(tmp_path):
+    root = tmp_path / "state_only"
+    writer = DemoWriter(root, {"task": "pen", "hand": "leap", "source": "random", "obs_mode": "state"})
+    with make("pen", max_episode_steps=5) as env:
+        traj, _ = record_episode(env, lambda o, i: np.zeros(22), 0)
+        writer.add(traj)
+    with pytest.raises(DexcraftError, match="missing keys"):
+        train_low_level("pen", root, tmp_path / "z", steps=1, progress=False)
