@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 from dexcraft_pb.errors import DexcraftError
-from learning.cli import sim
+from learning.cli import learn, sim
 from learning.cli.quickstart import cmd_quickstart
 
 # The six DexCraft tasks (paper order); kept here so parsing does not import the simulator.
@@ -115,6 +115,36 @@ def build_parser() -> Parser:
     inspect.add_argument("path", help="dataset folder")
     _json_flag(inspect)
     inspect.set_defaults(func=sim.cmd_demos_inspect)
+
+    train = sub.add_parser("train", help="train the high or low level on a demo dataset (resumable)",
+                           description="Train one level of the hierarchical policy; rerunning the same command "
+                                       "resumes from the last checkpoint.")
+    train.add_argument("level", choices=("high", "low"), help="high: dense-GMM sub-goals; low: goal diffusion")
+    train.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    train.add_argument("--demos", required=True, help="demo dataset folder")
+    train.add_argument("--config", choices=("laptop", "paper"), default="laptop",
+                       help="laptop: sized for 2 CPU cores; paper: the paper's hyperparameters")
+    train.add_argument("--out", required=True, help="run folder (e.g. runs/pen/low)")
+    train.add_argument("--steps", type=_positive, default=2000, help="optimizer steps (default: %(default)s)")
+    train.add_argument("--batch-size", type=_positive, help="default 32 (low) / 16 (high)")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
+    _json_flag(train)
+    train.set_defaults(func=learn.cmd_train)
+
+    evaluate = sub.add_parser("eval", help="evaluate a trained hierarchical policy on seeded episodes")
+    evaluate.add_argument("--run", required=True, help="run folder holding high/ and low/")
+    evaluate.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    evaluate.add_argument("--episodes", type=_positive, default=100, help="episodes (default: %(default)s)")
+    evaluate.add_argument("--workers", type=_positive, default=1, help="worker processes (default: %(default)s)")
+    evaluate.add_argument("--seed", type=int, default=100_000, help="first seed, disjoint from demo seeds")
+    evaluate.add_argument("--subgoal-filter", choices=("kalman",), help="smooth sub-goals over time")
+    evaluate.add_argument("--oracle", help="demo folder: use its ground-truth sub-goals (same seeds)")
+    evaluate.add_argument("--videos", type=int, default=2, help="GIFs of the first episodes (default: 2)")
+    evaluate.add_argument("--out", help="output folder (default: RUN/eval_TASK)")
+    evaluate.add_argument("--max-steps", type=_positive, help="episode length (default: the task's)")
+    _json_flag(evaluate)
+    evaluate.set_defaults(func=learn.cmd_eval)
 
     robots = sub.add_parser("robots", help="robot conventions").add_subparsers(
         dest="robots_command", required=True, metavar="ROBOTS_COMMAND", parser_class=Parser)

@@ -68,7 +68,8 @@ def run_policy_episode(env: Any, policy: Any, seed: int, frames: list[np.ndarray
 
 def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, workers: int = 1,
              out_dir: str | Path | None = None, n_videos: int = 2,
-             meta: dict[str, Any] | None = None) -> dict[str, Any]:
+             meta: dict[str, Any] | None = None, obs_mode: str = "state",
+             max_episode_steps: int | None = None) -> dict[str, Any]:
     """Run ``episodes`` seeded episodes with ``workers`` processes; returns (and writes) the eval info."""
     seeds = list(range(seed, seed + episodes))
     workers = max(1, min(workers, episodes))
@@ -76,7 +77,8 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
     video_seeds = set(seeds[:n_videos]) if video_dir else set()
     # Round-robin split; the first n_videos seeds record GIFs (in whichever worker runs them).
     chunks = [seeds[i::workers] for i in range(workers)]
-    jobs = [(task, factory, chunk, video_dir if set(chunk) & video_seeds else None, n_videos)
+    env_kwargs = {"obs_mode": obs_mode, **({"max_episode_steps": max_episode_steps} if max_episode_steps else {})}
+    jobs = [(task, factory, chunk, video_dir if set(chunk) & video_seeds else None, env_kwargs)
             for chunk in chunks]
     start = time.perf_counter()
     if workers == 1:
@@ -113,15 +115,16 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
     return info
 
 
-def _run_chunk(job: tuple[str, PolicyFactory, list[int], str | None, int], video_seeds: set[int]) -> list[dict]:
-    task, factory, seeds, video_dir, _ = job
+def _run_chunk(job: tuple[str, PolicyFactory, list[int], str | None, dict[str, Any]],
+               video_seeds: set[int]) -> list[dict]:
+    task, factory, seeds, video_dir, env_kwargs = job
     import torch
 
     torch.set_num_threads(1)
     from learning.cli.sim import write_gif
 
     results = []
-    with make(task) as env:
+    with make(task, **env_kwargs) as env:
         policy = factory(env)
         for s in seeds:
             frames: list[np.ndarray] | None = [] if (video_dir and s in video_seeds) else None

@@ -217,7 +217,8 @@ def plot_loss(csv_path: Path, png_path: Path) -> None:
     ax.plot(steps, losses)
     ax.set_xlabel("step")
     ax.set_ylabel("loss")
-    ax.set_yscale("log")
+    if min(losses) > 0:  # NLL losses can be negative; only positive curves get a log axis
+        ax.set_yscale("log")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     tmp = png_path.with_name(f".{png_path.stem}.tmp.png")

@@ -62,3 +62,55 @@ def test_demos_without_point_clouds_are_refused(tmp_path):
         writer.add(traj)
     with pytest.raises(DexcraftError, match="missing keys"):
         train_low_level("pen", root, tmp_path / "z", steps=1, progress=False)
+
+
+def test_high_level_trains_and_predicts(demos, tmp_path):
+    from learning.train.high_level import load_high_level, train_high_level
+
+    summary = train_high_level("lighter", demos, tmp_path / "high", steps=20, batch_size=2, progress=False)
+    assert summary["done"] and np.isfinite(summary["final_loss"])
+    policy = load_high_level(tmp_path / "high", task="lighter")
+    from dexcraft_pb.demos.dataset import DemoDataset
+
+    td = DemoDataset(demos).trajectory(0)[:3]
+    gen = torch.Generator().manual_seed(1)
+    goal = policy.predict(td["pointcloud"], td["point_labels"], td["hand_kp"], generator=gen)
+    assert goal.shape == (3, 16, 3) and torch.isfinite(goal).all()
+    with pytest.raises(DexcraftError, match="not a high-level run"):
+        load_high_level(_low_run(demos, tmp_path))
+
+
+def _low_run(demos, tmp_path):
+    train_low_level("lighter", demos, tmp_path / "low", steps=2, batch_size=2, progress=False)
+    return tmp_path / "low"
+
+
+def test_train_and_eval_cli_end_to_end(demos, tmp_path):
+    from learning.cli.main import main
+
+    run = tmp_path / "run"
+    for level in ("high", "low"):
+        assert main(["train", level, "--task", "lighter", "--demos", str(demos), "--out", str(run / level),
+                     "--steps", "3", "--batch-size", "2", "--json"]) == 0
+    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "2", "--max-steps", "8",
+                 "--subgoal-filter", "kalman", "--videos", "1", "--json"]) == 0
+    info = json.loads((run / "eval_lighter" / "eval_info.json").read_text())
+    assert info["aggregated"]["n_episodes"] == 2 and len(info["per_episode"]) == 2
+    assert info["per_episode"][0]["length"] == 8 and info["video_paths"]
+    # the same seeds give the same episodes
+    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "2", "--max-steps", "8",
+                 "--subgoal-filter", "kalman", "--videos", "0", "--out", str(tmp_path / "again")]) == 0
+    again = json.loads((tmp_path / "again" / "eval_info.json").read_text())
+    assert [r["sum_reward"] for r in again["per_episode"]] == [r["sum_reward"] for r in info["per_episode"]]
+
+
+def test_kalman_smooths_and_restarts_on_a_stage_change():
+    from learning.policies.hierarchical import SubgoalKalman
+
+    kf = SubgoalKalman(48, stage_gate=0.05)
+    rng = np.random.default_rng(0)
+    truth = np.zeros((16, 3))
+    filtered = [kf.update(truth + rng.normal(0, 0.01, (16, 3))) for _ in range(30)]
+    assert np.abs(filtered[-1]).mean() < 0.006  # well below the 0.01 measurement noise
+    jump = np.full((16, 3), 0.3)
+    np.testing.assert_allclose(kf.update(jump), jump)  # a new stage: no blending with the old sub-goal

@@ -1,0 +1,57 @@
+"""Learning-side commands of ``dexcraft``: train and eval."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from dexcraft_pb.errors import DexcraftError
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import torch
+
+    torch.set_num_threads(args.threads)
+    if args.level == "low":
+        from learning.train.low_level import train_low_level
+
+        summary = train_low_level(args.task, args.demos, args.out, preset=args.config, steps=args.steps,
+                                  batch_size=args.batch_size or 32, seed=args.seed, progress=not args.json)
+    else:
+        from learning.train.high_level import train_high_level
+
+        summary = train_high_level(args.task, args.demos, args.out, preset=args.config, steps=args.steps,
+                                   batch_size=args.batch_size or 16, seed=args.seed, progress=not args.json)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"trained {args.level} level of {args.task} to step {summary['step']} in {args.out} "
+              f"(final loss {summary['final_loss']:.4g}, {summary['samples_per_s']} samples/s)")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from learning.eval.rollout import evaluate
+    from learning.policies.hierarchical import HierarchicalFactory
+
+    run = Path(args.run)
+    for level in ("low",) + (() if args.oracle else ("high",)):
+        if not (run / level / "checkpoints" / "last.pt").is_file():
+            raise DexcraftError(f"{run}: no trained {level} level (expected {run / level}/checkpoints/last.pt)")
+    factory = HierarchicalFactory(str(run), args.task, subgoal_filter=args.subgoal_filter,
+                                  oracle_demos=args.oracle, seed=args.seed)
+    out = Path(args.out) if args.out else run / f"eval_{args.task}"
+    info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
+                    n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
+                    meta={"run": str(run), "subgoal_filter": args.subgoal_filter, "oracle": args.oracle})
+    agg = info["aggregated"]
+    if args.json:
+        print(json.dumps({"task": args.task, "eval_info": str(out / "eval_info.json"), **agg}))
+    else:
+        lo, hi = agg["ci95"]
+        rates = agg["stage_rates"]
+        print(f"{args.task}: success {agg['pc_success']:.1f}% (95% CI {lo:.1f}-{hi:.1f}) over {agg['n_episodes']} "
+              f"episodes; grasp {rates['grasp']:.0%}, align {rates['align']:.0%}, trigger {rates['trigger']:.0%} "
+              f"-> {out / 'eval_info.json'}")
+    return 0

@@ -1,0 +1,167 @@
+"""The hierarchical policy at rollout time: a new sub-goal each action chunk, then the low level's chunk.
+
+Both levels run at the same rate (the paper's inference): every ``n_action`` steps the high level predicts a
+16-keypoint sub-goal from the current observation, the low level samples an action chunk conditioned on it
+and the last ``n_obs`` observations, and the first ``n_action`` actions are executed.
+
+Options:
+- ``subgoal_filter="kalman"`` smooths successive sub-goals with a constant-position Kalman filter (filterpy).
+  A new sub-goal far from the filtered one (mean keypoint distance above ``stage_gate``) means the task has
+  moved to its next stage, and the filter restarts there instead of averaging across stages.
+- ``oracle``: ground-truth sub-goals of a demonstration (its stage-end keypoints) instead of the high level;
+  the next one is used once the hand is within ``oracle_threshold`` of the current one.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+import torch
+from filterpy.kalman import KalmanFilter
+from tensordict import TensorDict
+
+from learning.policies.dense_gmm import SubgoalPolicy
+from learning.policies.goal_diffusion import GoalDiffusionPolicy
+
+WINDOW_KEYS = ("pointcloud", "point_labels", "hand_kp", "qpos", "qvel", "prev_target", "eef_pose")
+
+
+class SubgoalKalman:
+    """Constant-position Kalman filter over the flattened K×3 sub-goal, with a stage-change gate."""
+
+    def __init__(self, dim: int, process_std: float = 0.005, measurement_std: float = 0.02,
+                 stage_gate: float = 0.05) -> None:
+        self.dim, self.stage_gate = dim, stage_gate
+        self.process_var, self.measurement_var = process_std**2, measurement_std**2
+        self.kf: KalmanFilter | None = None
+
+    def reset(self) -> None:
+        self.kf = None
+
+    def _start(self, z: np.ndarray) -> None:
+        kf = KalmanFilter(dim_x=self.dim, dim_z=self.dim)
+        kf.x = z.reshape(-1, 1).copy()
+        kf.F = np.eye(self.dim)
+        kf.H = np.eye(self.dim)
+        kf.P = np.eye(self.dim) * self.measurement_var
+        kf.Q = np.eye(self.dim) * self.process_var
+        kf.R = np.eye(self.dim) * self.measurement_var
+        self.kf = kf
+
+    def update(self, subgoal: np.ndarray) -> np.ndarray:
+        """Filtered sub-goal (K, 3) after a new measurement (K, 3)."""
+        z = np.asarray(subgoal, dtype=np.float64)
+        if self.kf is not None:
+            current = self.kf.x.reshape(z.shape)
+            if np.linalg.norm(current - z, axis=-1).mean() > self.stage_gate:
+                self.kf = None  # a new stage: start over rather than blend two different sub-goals
+        if self.kf is None:
+            self._start(z)
+        else:
+            self.kf.predict()
+            self.kf.update(z.reshape(-1, 1))
+        return self.kf.x.reshape(z.shape).copy()
+
+
+class HierarchicalPolicy:
+    """``reset()`` / ``act(obs, info)`` over a trained high level (or an oracle) and a trained low level."""
+
+    def __init__(self, low: GoalDiffusionPolicy, high: SubgoalPolicy | None = None,
+                 subgoal_filter: str | None = None, oracle: np.ndarray | None = None,
+                 oracle_threshold: float = 0.03, seed: int = 0) -> None:
+        if high is None and oracle is None:
+            raise ValueError("a hierarchical policy needs a high level or oracle sub-goals")
+        self.low, self.high = low, high
+        self.n_obs = low.config.network.n_obs_steps
+        self.filter = SubgoalKalman(3 * low.config.num_keypoints) if subgoal_filter == "kalman" else None
+        self.oracle = oracle
+        self.oracle_threshold = oracle_threshold
+        self.seed = seed
+        self.reset()
+
+    def reset(self) -> None:
+        self.history: deque[dict[str, np.ndarray]] = deque(maxlen=self.n_obs)
+        self.queue: list[np.ndarray] = []
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.oracle_index = 0
+        self.subgoal: np.ndarray | None = None
+        if self.filter is not None:
+            self.filter.reset()
+
+    def _subgoal(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self.oracle is not None:
+            hand = obs["hand_kp"]
+            while (self.oracle_index < len(self.oracle) - 1
+                   and np.linalg.norm(hand - self.oracle[self.oracle_index], axis=-1).mean() < self.oracle_threshold):
+                self.oracle_index += 1
+            return self.oracle[self.oracle_index]
+        assert self.high is not None
+        goal = self.high.predict(torch.as_tensor(obs["pointcloud"])[None], torch.as_tensor(obs["point_labels"])[None],
+                                 torch.as_tensor(obs["hand_kp"])[None], generator=self.generator)[0].numpy()
+        return self.filter.update(goal) if self.filter is not None else goal
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
+        self.history.append(obs)
+        while len(self.history) < self.n_obs:
+            self.history.appendleft(obs)  # episode start: repeat the first frame, as the training padding does
+        if not self.queue:
+            self.subgoal = self._subgoal(obs)
+            window = TensorDict({key: torch.as_tensor(np.stack([o[key] for o in self.history]))[None]
+                                 for key in WINDOW_KEYS}, batch_size=[1])
+            goal = torch.as_tensor(self.subgoal, dtype=torch.float32)[None]
+            chunk = self.low.predict_chunk(window, goal, generator=self.generator)[0].numpy()
+            self.queue = list(chunk.astype(np.float64))
+        return self.queue.pop(0)
+
+
+class HierarchicalFactory:
+    """Picklable policy factory for ``learning.eval.rollout.evaluate``: loads the run in each worker."""
+
+    def __init__(self, run: str, task: str, subgoal_filter: str | None = None, oracle_demos: str | None = None,
+                 seed: int = 0) -> None:
+        self.run, self.task, self.subgoal_filter = run, task, subgoal_filter
+        self.oracle_demos, self.seed = oracle_demos, seed
+
+    def __call__(self, env: Any) -> Any:
+        from pathlib import Path
+
+        from learning.train.high_level import load_high_level
+        from learning.train.low_level import load_low_level
+
+        torch.set_num_threads(1)
+        low = load_low_level(Path(self.run) / "low", task=self.task)
+        if self.oracle_demos is not None:
+            return OraclePolicy(low, self.oracle_demos, env)
+        high = load_high_level(Path(self.run) / "high", task=self.task)
+        return HierarchicalPolicy(low, high, subgoal_filter=self.subgoal_filter, seed=self.seed)
+
+
+class OraclePolicy:
+    """The hierarchical policy fed the ground-truth sub-goals of the demo recorded from the same seed."""
+
+    def __init__(self, low: GoalDiffusionPolicy, demos: str, env: Any) -> None:
+        from dexcraft_pb.demos.dataset import DemoDataset
+        from dexcraft_pb.demos.subgoals import stage_end_frames
+
+        self.low, self.env = low, env
+        dataset = DemoDataset(demos)
+        self.by_seed = {}
+        for index, seed in enumerate(dataset.meta["seeds"]):
+            td = dataset.trajectory(index)
+            frames = stage_end_frames(td["stage"].numpy())
+            self.by_seed[int(seed)] = td["hand_kp"].numpy()[frames]
+        self.inner: HierarchicalPolicy | None = None
+
+    def reset(self) -> None:
+        seed = self.env.seed
+        if seed not in self.by_seed:
+            from dexcraft_pb.errors import DexcraftError
+
+            raise DexcraftError(f"oracle mode needs a demo recorded from seed {seed}; evaluate on the demo seeds")
+        self.inner = HierarchicalPolicy(self.low, oracle=self.by_seed[seed])
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
+        assert self.inner is not None
+        return self.inner.act(obs, info)
