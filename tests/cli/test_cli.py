@@ -71,3 +71,9 @@ def test_bench_robot_json_is_the_last_line():
     for key in ("fk_batch_ms", "steps_per_s_hold", "steps_per_s_grasp", "machine"):
         assert key in figures
     assert figures["steps_per_s_hold"] > 0 and figures["fk_batch_ms"] > 0
+
+
+def test_bench_policy_json(capsys):
+    assert main(["bench", "policy", "--repeats", "1", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert figures["chunk_ms"] >= figures["low_ms"] > 0 and figures["high_ms"] > 0

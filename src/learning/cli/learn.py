@@ -55,3 +55,27 @@ def cmd_eval(args: argparse.Namespace) -> int:
               f"episodes; grasp {rates['grasp']:.0%}, align {rates['align']:.0%}, trigger {rates['trigger']:.0%} "
               f"-> {out / 'eval_info.json'}")
     return 0
+
+
+def cmd_bench_policy(args: argparse.Namespace) -> int:
+    from learning.bench import bench_policy
+
+    figures = bench_policy(args.config, repeats=args.repeats)
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        print(f"{args.config}: high level {figures['high_ms']} ms, low level (DDIM 10) {figures['low_ms']} ms, "
+              f"chunk of {figures['actions_per_chunk']} actions {figures['chunk_ms']} ms on one core")
+    return 0
+
+
+def cmd_bench_train(args: argparse.Namespace) -> int:
+    from learning.bench import bench_train
+
+    figures = bench_train(args.config, batch_size=args.batch_size, threads=args.threads)
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        print(f"{args.config}: low level {figures['low_samples_per_s']} samples/s (batch {args.batch_size}), "
+              f"high level {figures['high_samples_per_s']} samples/s, {args.threads} thread(s)")
+    return 0

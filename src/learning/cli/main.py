@@ -168,6 +168,17 @@ def build_parser() -> Parser:
     env.add_argument("--repeats", type=_positive, default=3, help="repeats, median taken (default %(default)s)")
     _json_flag(env)
     env.set_defaults(func=sim.cmd_bench_env)
+    policy = bench.add_parser("policy", help="ms per high-level call, low-level call and action chunk (one core)")
+    policy.add_argument("--config", choices=("laptop", "paper"), default="laptop")
+    policy.add_argument("--repeats", type=_positive, default=10)
+    _json_flag(policy)
+    policy.set_defaults(func=learn.cmd_bench_policy)
+    train_b = bench.add_parser("train", help="training samples per second of both levels")
+    train_b.add_argument("--config", choices=("laptop", "paper"), default="laptop")
+    train_b.add_argument("--batch-size", type=_positive, default=32)
+    train_b.add_argument("--threads", type=_positive, default=1)
+    _json_flag(train_b)
+    train_b.set_defaults(func=learn.cmd_bench_train)
     return parser
 
 
