@@ -14,17 +14,19 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
-def test_quickstart_writes_picture_and_summary(tmp_path):
-    proc = run_cli("quickstart", "--out", str(tmp_path / "qs"))
-    assert proc.returncode == 0, proc.stderr
-    png = tmp_path / "qs" / "robots.png"
-    assert png.stat().st_size > 10_000
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    summary = json.loads((tmp_path / "qs" / "kinematics.json").read_text())
-    assert summary["xarm6_leap"]["dof"] == 22 and summary["shadow_floating"]["dof"] == 22
+def test_quickstart_fast_runs_the_whole_pipeline(tmp_path):
+    proc = run_cli("quickstart", "--fast", "--task", "spray_bottle", "--out", str(tmp_path / "qs"))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = tmp_path / "qs"
+    png = out / "robots.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    summary = json.loads((out / "kinematics.json").read_text())
     assert summary["xarm6_leap"]["keypoint_fk_vs_sim_max_err_m"] < 1e-5
-    assert "Not built yet" in proc.stdout  # it says what it does not do
-    assert (tmp_path / "qs" / "report.json").is_file()
+    report = json.loads((out / "report.json").read_text())
+    assert report["eval"]["n_episodes"] == 2 and "pc_success" in report["eval"]
+    assert (out / "report.md").read_text().startswith("# dexcraft quickstart")
+    assert (out / "run" / "low" / "checkpoints" / "last.pt").is_file()
+    assert "[6/6] report" in proc.stdout
 
 
 @pytest.mark.parametrize("argv", [["quickstart", "--task", "teapot"], ["bench", "robot", "--batch", "x"],

@@ -52,12 +52,14 @@ def build_parser() -> Parser:
     parser = Parser(prog="dexcraft", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
 
-    quick = sub.add_parser("quickstart", help="run the main job on embedded defaults",
-                           description="Run the furthest pipeline that exists, on embedded defaults: robots, then "
-                                       "scripted-expert episodes on one task with a GIF.")
+    quick = sub.add_parser("quickstart", help="run the main job on embedded defaults (~15 min)",
+                           description="The whole pipeline for one task on embedded defaults: robots, 5 expert "
+                                       "demos, MimicGen, laptop training of both levels, evaluation, report.md. "
+                                       "Rerunning continues an interrupted quickstart.")
     quick.add_argument("--task", type=_task_name, default="spray_bottle", help="one of: " + ", ".join(TASK_NAMES))
     quick.add_argument("--out", default="dexcraft_quickstart", help="output folder (default: %(default)s)")
-    quick.add_argument("--episodes", type=_positive, default=5, help="expert episodes (default: %(default)s)")
+    quick.add_argument("--episodes", type=_positive, default=10, help="evaluation episodes (default: %(default)s)")
+    quick.add_argument("--fast", action="store_true", help="a tiny smoke-test budget (about a minute)")
     quick.set_defaults(func=cmd_quickstart)
 
     tasks = sub.add_parser("tasks", help="list the six tasks")

@@ -62,7 +62,7 @@ class DemoWindows:
         self.num_frames = data.batch_size[0]
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(self.num_frames),
-            sampler=SliceSampler(slice_len=horizon, traj_key=EPISODE, strict_length=True),
+            sampler=SliceSampler(slice_len=horizon, traj_key=EPISODE, strict_length=True, cache_values=True),
             batch_size=batch_size * horizon,
         )
         self.buffer.extend(data)

@@ -85,7 +85,7 @@ def _fps_with_sq_distances(xyz: Tensor, num_samples: int, start_index: int = 0) 
     current = torch.full((B,), start_index, dtype=torch.long, device=device)
     picks = []
     # The one Python loop of the module: S sequential picks, each six batched ops over all points
-    # (about 10 us per iteration at B=1, N=1040 and 60 us at B=16 on one laptop core).
+    # (N=1040, one laptop core: ~18 us per iteration at B=1, ~70 us at B=16; 1024 picks take ~18 ms).
     for i in range(num_samples):
         picks.append(current)
         centre = flat.index_select(0, current + offsets).unsqueeze(2)  # B,3,1
@@ -226,7 +226,7 @@ class _ScaleBranch(nn.Module):
     The first linear layer acts on ``[f_j, (x_j - c) / s]`` (neighbour features and the neighbour offset from
     the centroid, scaled by ``s``). Because it is linear, it is applied to the N input points *before*
     grouping, ``W [f_j, x_j/s] - W_xyz c/s``, rather than to the ``S*k`` grouped copies: identical output,
-    and the largest matrix product of the layer shrinks by a factor ``S*k/N`` (16-32x for typical sizes).
+    and the largest matrix product of the layer shrinks by a factor ``S*k/N`` (4-32x in the presets).
     """
 
     def __init__(
@@ -533,13 +533,13 @@ def bench_high_level(
     num_keypoints: int = 16,
     repeats: int = 10,
     train_batches: Sequence[int] = (),
-) -> dict:
+) -> dict[str, float]:
     """Time the high-level network (backbone + dense GMM head) on random 1024 + 16 point inputs.
 
     Args:
         config: backbone architecture.
         batch: batch size of the timed inference forward (eval mode, no grad).
-        threads: torch intra-op threads during the measurement (restored afterwards).
+        threads: torch intra-op threads during the measurement (restored afterwards, as is the global RNG).
         num_scene: scene points; ``num_keypoints`` hand keypoints are appended (and predicted).
         repeats: timed repetitions (median reported) after one warm-up call.
         train_batches: optional batch sizes for which to time a full training step (forward, GMM loss over the
@@ -549,47 +549,50 @@ def bench_high_level(
         ``{"ms_per_forward", "params", "batch", "threads", "num_points"}`` plus, per training batch size b,
         ``"train_samples_per_s_b{b}"``.
     """
+    # Imported here, not at module level: objectives import the modules, and only this benchmark needs the
+    # loss (to time a real training step).
     from learning.objectives.gmm_nll import high_level_gmm_loss
 
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        gen = torch.Generator().manual_seed(0)
-        torch.manual_seed(0)
-        net = DenseGMMNet(PointNet2MSG(config), DenseGMMHead(config.out_dim, num_keypoints))
-        params = sum(p.numel() for p in net.parameters())
-        xyz, labels = _toy_high_level_input(batch, num_scene, num_keypoints, gen)
-        net.eval()
-        times = []
-        with torch.no_grad():
-            net(xyz, labels)
-            for _ in range(repeats):
-                t0 = time.perf_counter()
+        with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
+            torch.manual_seed(0)
+            gen = torch.Generator().manual_seed(0)
+            net = DenseGMMNet(PointNet2MSG(config), DenseGMMHead(config.out_dim, num_keypoints))
+            params = sum(p.numel() for p in net.parameters())
+            xyz, labels = _toy_high_level_input(batch, num_scene, num_keypoints, gen)
+            net.eval()
+            times = []
+            with torch.no_grad():
                 net(xyz, labels)
-                times.append(time.perf_counter() - t0)
-        out = {
-            "ms_per_forward": 1e3 * statistics.median(times),
-            "params": params,
-            "batch": batch,
-            "threads": threads,
-            "num_points": num_scene + num_keypoints,
-        }
-        net.train()
-        opt = torch.optim.AdamW(net.parameters(), lr=3e-4)
-        for b in train_batches:
-            xyz_t, labels_t = _toy_high_level_input(b, num_scene, num_keypoints, gen)
-            target = torch.rand(b, num_keypoints, 3, generator=gen) * 0.3
-            step_times = []
-            for i in range(max(2, repeats // 3) + 1):
-                t0 = time.perf_counter()
-                means, logits = net(xyz_t, labels_t)
-                loss = high_level_gmm_loss(means, logits, target)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                if i > 0:  # first step is warm-up (allocator, AdamW state)
-                    step_times.append(time.perf_counter() - t0)
-            out[f"train_samples_per_s_b{b}"] = b / statistics.median(step_times)
-        return out
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    net(xyz, labels)
+                    times.append(time.perf_counter() - t0)
+            out = {
+                "ms_per_forward": 1e3 * statistics.median(times),
+                "params": params,
+                "batch": batch,
+                "threads": threads,
+                "num_points": num_scene + num_keypoints,
+            }
+            net.train()
+            opt = torch.optim.AdamW(net.parameters(), lr=3e-4)
+            for b in train_batches:
+                xyz_t, labels_t = _toy_high_level_input(b, num_scene, num_keypoints, gen)
+                target = torch.rand(b, num_keypoints, 3, generator=gen) * 0.3
+                step_times = []
+                for i in range(max(2, repeats // 3) + 1):
+                    t0 = time.perf_counter()
+                    means, logits = net(xyz_t, labels_t)
+                    loss = high_level_gmm_loss(means, logits, target)
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    opt.step()
+                    if i > 0:  # first step is warm-up (allocator, AdamW state)
+                        step_times.append(time.perf_counter() - t0)
+                out[f"train_samples_per_s_b{b}"] = b / statistics.median(step_times)
+            return out
     finally:
         torch.set_num_threads(previous_threads)

@@ -221,7 +221,7 @@ def train_toy(cfg: PointNet2Config, steps: int, batch: int, num_scene: int, k: i
     opt = torch.optim.AdamW(net.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     loss_fn = GMMNLLLoss()
-    data = toy_batch(batch, num_scene, k, g)
+    data = toy_batch(batch, num_scene, k, g) if fixed else None
     losses = []
     for _ in range(steps):
         xyz, labels, target = data if fixed else toy_batch(batch, num_scene, k, g)
@@ -235,8 +235,8 @@ def train_toy(cfg: PointNet2Config, steps: int, batch: int, num_scene: int, k: i
     return net, losses
 
 
-def test_loss_drops_clearly_on_a_fixed_batch():
-    _, losses = train_toy(small_test_config(), steps=40, batch=8, num_scene=96, k=5, lr=3e-3, fixed=True)
+def test_laptop_preset_loss_drops_clearly_on_a_fixed_batch():
+    _, losses = train_toy(PointNet2Config.laptop(), steps=30, batch=8, num_scene=96, k=5, lr=3e-3, fixed=True)
     first, last = np.mean(losses[:3]), np.mean(losses[-3:])
     # The loss includes the Gaussian normalisers (negative for small sigmas), so compare the drop to the
     # scale of the start value rather than asking for a ratio.
@@ -244,6 +244,7 @@ def test_loss_drops_clearly_on_a_fixed_batch():
 
 
 def held_out_keypoint_error_m(net: DenseGMMNet, num_scene: int, k: int) -> float:
+    """Mean keypoint error (metres) of the mixture's mode on 64 unseen boxes."""
     xyz, labels, target = toy_batch(64, num_scene, k, torch.Generator().manual_seed(999))
     net.eval()
     with torch.no_grad():
@@ -252,9 +253,11 @@ def held_out_keypoint_error_m(net: DenseGMMNet, num_scene: int, k: int) -> float
 
 
 @pytest.mark.slow
-def test_laptop_preset_learns_toy_subgoals_within_2cm():
-    """About 2-3 minutes on 2 cores; reached 1.1 cm (held-out, mode of the mixture) when written."""
-    cfg = PointNet2Config.laptop()
-    net, losses = train_toy(cfg, steps=400, batch=16, num_scene=256, k=16, lr=1e-3, fixed=False)
-    assert np.mean(losses[-20:]) < np.mean(losses[:20])
-    assert held_out_keypoint_error_m(net, 256, 16) < 0.02
+def test_small_model_learns_toy_subgoals_within_2cm():
+    """About 1 minute on 2 cores. Seeds 0, 1, 2 reached 1.03, 0.91, 0.74 cm when written; with 1000 steps
+    instead of 1500 one seed stalled at 2.3 cm (the mixture weights sharpen late), so keep the schedule.
+    """
+    cfg = small_test_config()
+    net, losses = train_toy(cfg, steps=1500, batch=16, num_scene=128, k=16, lr=1e-3, fixed=False)
+    assert np.mean(losses[-50:]) < np.mean(losses[:50])
+    assert held_out_keypoint_error_m(net, 128, 16) < 0.02

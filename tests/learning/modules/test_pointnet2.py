@@ -235,7 +235,9 @@ def test_config_validation():
 
 def test_bench_high_level_reports_figures():
     threads = torch.get_num_threads()
+    rng_state = torch.get_rng_state()
     out = bench_high_level(tiny_config(), batch=1, threads=1, num_scene=100, repeats=1, train_batches=(2,))
     assert out["ms_per_forward"] > 0 and out["params"] > 0 and out["num_points"] == 116
     assert out["train_samples_per_s_b2"] > 0
     assert torch.get_num_threads() == threads
+    assert torch.equal(torch.get_rng_state(), rng_state)
