@@ -17,8 +17,9 @@ def test_wilson_interval_known_values():
 
 def test_eval_info_layout_and_worker_independence(tmp_path):
     one = evaluate("pen", ZeroPolicy, episodes=3, seed=5, workers=1, out_dir=tmp_path / "a", n_videos=1,
-                   meta={"policy": "zero"})
-    two = evaluate("pen", ZeroPolicy, episodes=3, seed=5, workers=2, out_dir=tmp_path / "b", n_videos=0)
+                   meta={"policy": "zero"}, max_episode_steps=30)
+    two = evaluate("pen", ZeroPolicy, episodes=3, seed=5, workers=2, out_dir=tmp_path / "b", n_videos=0,
+                   max_episode_steps=30)
     saved = json.loads((tmp_path / "a" / "eval_info.json").read_text())
     assert saved["aggregated"]["pc_success"] == 0.0 and saved["policy"] == "zero"
     assert set(saved["aggregated"]["stage_rates"]) == {"grasp", "align", "trigger"}
