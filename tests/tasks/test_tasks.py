@@ -127,3 +127,23 @@ def test_goal_ghost_is_invisible_to_observations():
         with_ghost = np.stack([capture(env.client, cam).rgb.transpose(2, 0, 1) for cam in DEFAULT_CAMERAS])
         assert np.any(with_ghost != obs["rgb"])  # the ghost is in view of the cameras ...
         assert np.array_equal(env.observe()["rgb"], obs["rgb"])  # ... yet observations never contain it
+
+
+def test_same_seed_bitwise_identical_observations_under_the_expert():
+    from dexcraft_pb.experts import expert_for
+
+    runs = []
+    for _ in range(2):
+        with make("spray_bottle", obs_mode="pointcloud") as env:
+            expert = expert_for("spray_bottle")(env)
+            obs, info = env.reset(seed=21)
+            expert.reset()
+            seq = []
+            for _ in range(40):
+                obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
+                seq.append(np.concatenate([v.ravel().astype(np.float64) for v in obs.values()]))
+                if terminated or truncated:
+                    break
+            runs.append(np.stack(seq))
+    assert runs[0].shape == runs[1].shape
+    np.testing.assert_array_equal(runs[0], runs[1])
