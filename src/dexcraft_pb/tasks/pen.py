@@ -21,7 +21,7 @@ from dexcraft_pb.registration import register_task
 from dexcraft_pb.tasks.base import DexToolTask, Randomization
 
 
-@register_task("pen", max_episode_steps=300)
+@register_task("pen", max_episode_steps=400)
 class PenTask(DexToolTask):
     tool_name = "pen"
     randomization = Randomization(goal_pitch=(-60.0, 0.0))
