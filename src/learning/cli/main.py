@@ -181,6 +181,10 @@ def build_parser() -> Parser:
     train_b.add_argument("--threads", type=_positive, default=1)
     _json_flag(train_b)
     train_b.set_defaults(func=learn.cmd_bench_train)
+
+    from learning.cli.pretrain import add_pretrain_data_parser  # pretrain-data generate|stats|inspect
+
+    add_pretrain_data_parser(sub, _positive, _json_flag, Parser)
     return parser
 
 
