@@ -18,11 +18,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from dexcraft_pb.demos.dataset import STEP_KEYS, DemoDataset
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.pretrain.generator import GenerateConfig, PretrainDataset, generate
 from learning.cli.main import main
+from learning.data.keys import STATE_KEYS
+from learning.data.windows import DemoWindows, state_vector
 from tests.pretrain.test_trajectories import write_scripted_dexonomy
 
 SEED = 0
@@ -84,6 +87,17 @@ def test_four_trajectories_in_demo_format(generated: Path):
     assert episodes == [0, 1, 2, 3]
     meta = json.loads((generated / "pretrain.json").read_text())
     assert meta["num_trajectories"] == 4 and meta["shards"] == ["shard_00000", "shard_00001"]
+
+
+def test_shards_feed_the_training_windows(generated: Path):
+    """The learning side's window sampler reads a shard as it reads demos: 28-D Shadow states and actions."""
+    windows = DemoWindows(DemoDataset(generated / "shard_00000"), n_obs=2, horizon=16, batch_size=4,
+                          obs_keys=("hand_kp", *STATE_KEYS))
+    batch = windows.sample()
+    assert batch["action"].shape == (4, 16, 28)
+    assert batch["obs", "qpos"].shape == (4, 2, 28) and batch["goal_hand_kp"].shape == (4, 16, 3)
+    assert state_vector(batch["obs"]).shape == (4, 2, 28 * 3 + 7)
+    assert torch.isfinite(batch["action"]).all()
 
 
 def test_pointclouds_are_regenerated_at_load(generated: Path):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,13 +18,13 @@ from dexcraft_pb.pretrain.synth import (
     ShadowHandModel,
     SynthConfig,
     SynthReport,
-    check_grasp_in_sim,
     sampled_surface_sdf,
     synthesize_batch,
     synthesize_grasps,
     torch_sdf,
 )
 from dexcraft_pb.pretrain.templates import CONTACT_LINKS, TEMPLATES, grasp_template, power_types
+from dexcraft_pb.pretrain.trajectories import AttemptContext, GraspObject, TrajectoryConfig, run_attempt
 from dexcraft_pb.robots.joint_orders import SHADOW_COUPLED_FINGERS, SHADOW_JOINT_ORDER
 from dexcraft_pb.robots.shadow_model import shadow_joint_limits, shadow_links
 from dexcraft_pb.sim.pose import Pose
@@ -267,12 +266,20 @@ def test_synthesize_grasps_returns_labelled_records(hand: ShadowHandModel) -> No
 # ------------------------------------------------------------------------------------------- physics
 
 
-def test_physics_filter_holds_a_power_grasp(hand: ShadowHandModel, object_cache: Path) -> None:
+def _filter(records: list[GraspRecord], obj: ProceduralObject, seed: int = 0) -> list:
+    """The generator's physics filter (the object on a pedestal, approach, grasp, squeeze, lift) per record."""
+    context, grasp_object = AttemptContext(), GraspObject.from_procedural(obj)
+    return [run_attempt(r, grasp_object, seed + k, TrajectoryConfig(), context) for k, r in enumerate(records)]
+
+
+def test_physics_filter_holds_a_power_grasp(hand: ShadowHandModel) -> None:
     recs = synthesize_grasps(CYLINDER, "1_Large_Diameter", 2, rng=0, config=FAST, hand=hand)
-    results = [check_grasp_in_sim(r, CYLINDER, cache_dir=object_cache) for r in recs]
-    assert any(r.held for r in results)
-    held = next(r for r in results if r.held)
-    assert len(held.fingers_in_contact) >= 2 and held.object_rise > 0.05 and held.slip < 0.025
+    outcomes = _filter(recs, CYLINDER)
+    held = next((o for o in outcomes if o.accepted), None)
+    assert held is not None, [o.reason for o in outcomes]
+    steps = held.steps
+    assert len(held.info["filter"]["fingers"]) >= 2
+    assert steps["tool_pose"][-1, 2] - steps["tool_pose"][0, 2] > 0.05  # it came up with the hand
 
 
 POWER = ("1_Large_Diameter", "2_Small_Diameter", "3_Medium_Wrap", "10_Power_Disk", "11_Power_Sphere")
@@ -280,12 +287,11 @@ POWER = ("1_Large_Diameter", "2_Small_Diameter", "3_Medium_Wrap", "10_Power_Disk
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["cylinder", "box"])
-def test_physics_filter_survival_of_power_types(name: str, hand: ShadowHandModel, object_cache: Path) -> None:
+def test_physics_filter_survival_of_power_types(name: str, hand: ShadowHandModel) -> None:
+    """Every synthesized power grasp counts, the unplaceable ones (no pedestal fits beside the hand) as failures."""
     obj = CYLINDER if name == "cylinder" else BOX
-    held = total = 0
+    outcomes = []
     for i, gtype in enumerate(POWER):
-        for rec in synthesize_grasps(obj, gtype, 4, rng=i, hand=hand):
-            held += check_grasp_in_sim(rec, obj, cache_dir=object_cache).held
-            total += 1
-    assert total >= 16
-    assert held / total >= 0.5
+        outcomes += _filter(synthesize_grasps(obj, gtype, 4, rng=i, hand=hand), obj, seed=10 * i)
+    assert len(outcomes) >= 16
+    assert sum(o.accepted for o in outcomes) / len(outcomes) >= 0.5, [o.reason for o in outcomes]

@@ -22,6 +22,8 @@ from dexcraft_pb.pretrain.planner import HandCollisionChecker, PlannerConfig, SE
 from dexcraft_pb.pretrain.trajectories import (
     AttemptContext,
     GraspObject,
+    PlacementProbe,
+    SceneConfig,
     TrajectoryConfig,
     hand_keypoints,
     palm_to_root,
@@ -230,6 +232,23 @@ def test_rejections_carry_a_reason(context):
     outcome = run_attempt(far, GraspObject.from_procedural(obj), 5, TrajectoryConfig(), context)
     assert not outcome.accepted and outcome.steps is None
     assert outcome.reason in ("dropped", "few_fingers", "support_collision", "pregrasp_collision")
+
+
+def test_placement_probe_agrees_with_the_attempt(context):
+    """The probe's answer, given an attempt's seed, is that attempt's placement: a grasp it passes is never a
+    support collision, and one it refuses (a clearance no pedestal allows) is exactly one."""
+    obj = GraspObject.from_procedural(ProceduralObject("cylinder", {"radius": 0.3, "height": 1.2}, 0.12))
+    record = scripted_power_grasp(0.03, 0.12, np.random.default_rng(1))
+    strict = TrajectoryConfig(scene=SceneConfig(support_clearance=0.3))
+    for config, placeable in ((TrajectoryConfig(), True), (strict, False)):
+        probe = PlacementProbe(config, context)
+        try:
+            answers = [probe(record, obj, seed) for seed in (11, 12)]
+        finally:
+            probe.close()
+        assert answers == [placeable, placeable]
+        outcome = run_attempt(record, obj, 11, config, context)
+        assert (outcome.reason == "support_collision") == (not placeable), outcome.reason
 
 
 def test_resting_poses_find_faces_not_lines():

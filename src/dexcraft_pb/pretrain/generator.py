@@ -66,6 +66,7 @@ from dexcraft_pb.pretrain.trajectories import (
     AttemptContext,
     AttemptOutcome,
     GraspObject,
+    PlacementProbe,
     SceneRenderer,
     TrajectoryConfig,
     object_for_record,
@@ -82,10 +83,10 @@ OBJECTS_DIR = "objects"
 SHARD_PREFIX = "shard_"
 SOURCES = ("synth", "dexonomy")
 # Rejections that mean no grasp reached the physics pipeline (not counted in the acceptance rate).
-NO_GRASP_REASONS = frozenset({"synthesis_failed", "no_object"})
+NO_GRASP_REASONS = frozenset({"synthesis_failed", "unplaceable", "no_object"})
 TASK_NAME = "g2d_pretrain"
 DEFAULT_SHARD_SIZE = 256
-DEFAULT_SYNTH_GROUP = 8
+DEFAULT_SYNTH_GROUP = 16
 SYNTH_OBJECT_TRIES = 3  # objects a synthesizer task tries before its attempts count as synthesis failures
 SYNTH_SCALES = DEFAULT_SCALES[1:-1]  # 4-10 cm
 
@@ -257,7 +258,7 @@ def _paper_types() -> tuple[str, ...]:
 
 
 def _synth_task(job: JobSpec, context: AttemptContext, task: int, first: int) -> list[AttemptResult]:
-    from dexcraft_pb.pretrain.synth import synthesize_grasps
+    from dexcraft_pb.pretrain.synth import SynthConfig, synthesize_grasps
 
     types = _paper_types()
     # Both cycle with the task: 8 kinds and 31 types are coprime, so every pairing comes up once in 248 tasks
@@ -266,34 +267,51 @@ def _synth_task(job: JobSpec, context: AttemptContext, task: int, first: int) ->
     rng = np.random.default_rng(_group_seed(job.seed, task))
     attempts = range(max(first, task * job.group_size), (task + 1) * job.group_size)
     source = f"synth:{task}"
-    # A type that does not fit an object (a tip pinch of a 10 cm box) gives no grasp: the next kinds are
-    # tried, so a task spends its attempts on grasps. The extreme scales rarely fit a hand and are left out.
-    records: list[GraspRecord] = []
-    for k in range(SYNTH_OBJECT_TRIES):
-        kind = KINDS[(task + k) % len(KINDS)]
-        scale = float(SYNTH_SCALES[int(rng.integers(len(SYNTH_SCALES)))])
-        obj = ProceduralObject(kind, sample_params(kind, rng), scale)
-        try:
-            records = synthesize_grasps(obj, type_name, job.group_size, rng)
-        except Exception as err:  # a synthesizer bug must not end a long run; it is logged as an error
-            info = {"grasp_type": type_name, "error": f"{type(err).__name__}: {err}",
-                    "traceback": traceback.format_exc()}
-            return [AttemptResult(a, attempt_seed(job.seed, a), source, AttemptOutcome(False, "error", None,
-                                                                                       dict(info)))
-                    for a in attempts]
-        if records:
-            break
-    grasp_object = GraspObject.from_procedural(obj)
+    # One batch of candidates per object, all its accepted grasps kept, and of those only the ones that can rest
+    # on a pedestal (PlacementProbe): synthesis is most of a trajectory's cost, and a grasp that wraps the
+    # underside of its object would end as a support collision after it. A type that does not fit an object
+    # (a tip pinch of a 10 cm box) gives no grasp: the next kinds are tried. The extreme scales rarely fit a
+    # hand and are left out.
+    synth_config = SynthConfig(max_rounds=1)
+    pool: list[tuple[GraspRecord, GraspObject, str]] = []
+    synthesized = 0
+    probe = PlacementProbe(job.trajectory, context)
+    try:
+        for k in range(SYNTH_OBJECT_TRIES):
+            kind = KINDS[(task + k) % len(KINDS)]
+            scale = float(SYNTH_SCALES[int(rng.integers(len(SYNTH_SCALES)))])
+            obj = ProceduralObject(kind, sample_params(kind, rng), scale)
+            try:
+                records = synthesize_grasps(obj, type_name, synth_config.batch_size, rng, synth_config)
+            except Exception as err:  # a synthesizer bug must not end a long run; it is logged as an error
+                info = {"grasp_type": type_name, "error": f"{type(err).__name__}: {err}",
+                        "traceback": traceback.format_exc()}
+                return [AttemptResult(a, attempt_seed(job.seed, a), source,
+                                      AttemptOutcome(False, "error", None, dict(info))) for a in attempts]
+            synthesized += len(records)
+            grasp_object = GraspObject.from_procedural(obj)
+            for i, record in enumerate(records):
+                # Probed with the seed of the attempt it would go to, so the attempt finds the same placement.
+                if probe(record, grasp_object, attempt_seed(job.seed, task * job.group_size + len(pool))):
+                    pool.append((record, grasp_object, f"{source}:{k}:{i}"))
+                if len(pool) >= job.group_size:
+                    break
+            if len(pool) >= job.group_size:
+                break
+    finally:
+        probe.close()
     out = []
     for a in attempts:
         j = a - task * job.group_size
-        if j >= len(records):
+        if j >= len(pool):
             info = {"grasp_type": type_name, "grasp_type_id": grasp_type(type_name).id,
-                    "object": dict(grasp_object.spec)}
-            out.append(AttemptResult(a, attempt_seed(job.seed, a), f"{source}:{j}",
-                                     AttemptOutcome(False, "synthesis_failed", None, info)))
+                    "object": dict(GraspObject.from_procedural(obj).spec)}
+            reason = "unplaceable" if j < synthesized else "synthesis_failed"
+            out.append(AttemptResult(a, attempt_seed(job.seed, a), f"{source}:-",
+                                     AttemptOutcome(False, reason, None, info)))
             continue
-        out.append(_attempt(job, context, a, records[j], grasp_object, f"{source}:{j}"))
+        record, grasp_object, name = pool[j]
+        out.append(_attempt(job, context, a, record, grasp_object, name))
     return out
 
 

@@ -203,8 +203,9 @@ class HandCollisionChecker:
         self.checks = 0
 
     def place(self, root: Pose) -> None:
-        base = root * self.root_offset
-        self.client.resetBasePositionAndOrientation(self.hand_body, base.p, base.q_xyzw)
+        # PyBullet's own compose: Pose's matrix round trip through scipy cost more than the collision query.
+        pos, quat = self.client.multiplyTransforms(root.p, root.q_xyzw, self.root_offset.p, self.root_offset.q_xyzw)
+        self.client.resetBasePositionAndOrientation(self.hand_body, pos, quat)
 
     def clearance(self, root: Pose, obstacles: Sequence[int] | None = None, reach: float = 0.05) -> float:
         """Smallest distance from the hand at ``root`` to the obstacles, m (capped at ``reach``)."""

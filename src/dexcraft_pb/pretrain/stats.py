@@ -10,7 +10,8 @@
 - throughput from the runs log: valid trajectories per core-hour.
 
 Acceptance: ``acceptance_rate`` counts the attempts that reached the physics pipeline (a grasp existed:
-every reason but ``synthesis_failed`` and ``no_object``); ``overall_acceptance_rate`` counts every attempt.
+every reason but ``synthesis_failed``, ``unplaceable`` and ``no_object``); ``overall_acceptance_rate`` counts
+every attempt.
 """
 
 from __future__ import annotations

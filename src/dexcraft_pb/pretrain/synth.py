@@ -39,10 +39,11 @@ and backed off against the approach, further where a row would touch the object 
 Speed, one core (``torch.set_num_threads(1)``, process CPU time on a shared 2-core VM): a batch of 48 candidates
 x 300 Adam steps takes 3.0-4.5 s (about 11 ms per step); 11-48 of the 48 are accepted depending on type and
 object (the tightest wraps of a box fewest), i.e. 3-16 grasps/s, about 12 for most types, before the physics
-filter. :func:`check_grasp_in_sim` costs 0.5-0.9 s per grasp.
+filter.
 
-:func:`check_grasp_in_sim` replays a record on the floating Shadow hand in PyBullet and says whether the object
-stays in the hand when lifted: the physics filter.
+The physics filter is the trajectory generator's (:func:`dexcraft_pb.pretrain.trajectories.run_attempt`): the
+object rests on a pedestal, the floating hand approaches, grasps, squeezes and lifts it, and the grasp counts
+only if the object comes up in the hand.
 """
 
 from __future__ import annotations
@@ -52,7 +53,6 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -68,9 +68,6 @@ from dexcraft_pb.robots.keypoints import KeypointFK
 from dexcraft_pb.robots.shadow_model import shadow_joint_limits, shadow_links
 from dexcraft_pb.sim.pose import Pose
 from dexcraft_pb.sim.urdf import Box, Capsule, Cylinder, Shape, Sphere
-
-if TYPE_CHECKING:
-    from pybullet_utils.bullet_client import BulletClient
 
 TorchSDF = Callable[[torch.Tensor], torch.Tensor]
 
@@ -944,128 +941,3 @@ def synthesize_grasps(obj: ProceduralObject, grasp_type: int | str | GraspType |
         report.append(SynthReport(tried, kept, len(records), time.perf_counter() - start,
                                   time.process_time() - cpu_start))
     return records
-
-
-# ------------------------------------------------------------------------------------------- physics check
-
-
-@dataclass(frozen=True)
-class SimCheck:
-    """Result of :func:`check_grasp_in_sim`.
-
-    Attributes:
-        held: the object is still in the hand after the lift (>= 2 fingers touching it and it rose with the hand).
-        fingers_in_contact: fingers (ff, mf, rf, lf, th) touching the object at the end.
-        object_rise: how far the object rose during the lift, m.
-        hand_rise: how far the hand root rose, m.
-        slip: how far the object moved relative to the hand during the lift, m.
-        grasp_contacts: fingers touching the object when the squeeze was reached (before release).
-        approach_shift: how far the hand pushed the object against its fixture before the release, m (it
-            yields past ``fixture_force``): large values mean the approach or the closing collides.
-    """
-
-    held: bool
-    fingers_in_contact: tuple[str, ...]
-    object_rise: float
-    hand_rise: float
-    slip: float
-    grasp_contacts: tuple[str, ...]
-    approach_shift: float
-
-
-FINGER_PREFIXES: tuple[str, ...] = ("ff", "mf", "rf", "lf", "th")
-MIN_CONTACT_FORCE = 0.01  # N: what counts as touching (as the paper's floating-hand grasp check)
-
-
-def _touching_fingers(client: BulletClient, hand_body: int, link_names: dict[int, str], body: int) -> tuple[str, ...]:
-    """Fingers with a link pressing on ``body``; the little finger's metacarpal is part of the palm."""
-    touching = {link_names[pt[3]] for pt in client.getContactPoints(bodyA=hand_body, bodyB=body)
-                if pt[9] >= MIN_CONTACT_FORCE}
-    touching.discard("lfmetacarpal")
-    return tuple(p for p in FINGER_PREFIXES if any(name.startswith(p) for name in touching))
-
-
-def check_grasp_in_sim(record: GraspRecord, obj: ProceduralObject, *, lift: float = 0.1,
-                       step_translation: float = 0.004, step_rotation: float = 0.05, step_joint: float = 0.05,
-                       settle_steps: int = 8, lift_steps: int = 25, hold_steps: int = 10,
-                       fixture_force: float = 50.0, cache_dir: str | Path | None = None) -> SimCheck:
-    """Replay a grasp on the floating Shadow hand in PyBullet and say whether the object stays held.
-
-    The object is loaded at the record's pose and, while the hand approaches and closes, kept in place by a
-    force-capped fixture to the world (something has to hold it up before it is grasped; nothing ever
-    connects hand and object). The hand starts at the first pre-grasp row and is driven through the rows,
-    the grasp and the squeeze only by 28-D actions (``ShadowFloating.step``: palm delta + joint-target deltas,
-    each segment interpolated in small steps). After ``settle_steps`` at the squeeze, the fixture's force cap
-    is ramped to zero over ``settle_steps`` and the fixture removed; the hand holds still for ``settle_steps``
-    more with normal gravity on the object, lifts ``lift`` metres in ``lift_steps`` control steps and holds
-    for ``hold_steps``. Held means: at least two fingers (the palm and the little-finger metacarpal do not
-    count) press on the object with at least 0.01 N, the object rose at least half of ``lift`` and it moved
-    less than 2.5 cm relative to the hand during the lift.
-    """
-    from dexcraft_pb.robots.shadow_floating import ROOT_TO_PALM, ShadowFloating
-    from dexcraft_pb.sim.client import make_client
-
-    client = make_client()
-    try:
-        body = obj.load_pybullet(client, record.object_pos, record.object_quat_xyzw, cache_dir=cache_dir)
-        fixture = client.createConstraint(body, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
-                                          list(record.object_pos), childFrameOrientation=list(record.object_quat_xyzw))
-        client.changeConstraint(fixture, maxForce=fixture_force)
-        keys = record.keyframes()
-        first = Pose(tuple(keys.root_pos[0]), tuple(keys.root_quat_xyzw[0]))
-        hand = ShadowFloating(client, first)
-        hand.reset(first, keys.joints[0])
-        link_names = {index: name for name, index in hand.link_index.items()}
-
-        def palm(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-            return (Pose(tuple(pos), tuple(quat)) * ROOT_TO_PALM).matrix()
-
-        def drive(target_palm: np.ndarray, target_joints: np.ndarray) -> None:
-            cur = (Pose.from_matrix(hand.root_target) * ROOT_TO_PALM).matrix()
-            rel = Rotation.from_matrix(target_palm[:3, :3] @ cur[:3, :3].T).as_rotvec()
-            dist = float(np.linalg.norm(target_palm[:3, 3] - cur[:3, 3]))
-            dq = float(np.abs(target_joints - hand.prev_target).max())
-            n = max(1, math.ceil(dist / step_translation), math.ceil(np.linalg.norm(rel) / step_rotation),
-                    math.ceil(dq / step_joint))
-            start_pos, start_q = cur[:3, 3].copy(), hand.prev_target.copy()
-            for i in range(1, n + 1):
-                a = i / n
-                now_m = (Pose.from_matrix(hand.root_target) * ROOT_TO_PALM).matrix()
-                want_rot = Rotation.from_rotvec(rel * a).as_matrix() @ cur[:3, :3]
-                action = np.zeros(6 + len(SHADOW_JOINT_ORDER))
-                action[:3] = start_pos + a * (target_palm[:3, 3] - start_pos) - now_m[:3, 3]
-                action[3:6] = Rotation.from_matrix(want_rot @ now_m[:3, :3].T).as_euler("xyz")
-                action[6:] = start_q + a * (target_joints - start_q) - hand.prev_target
-                hand.step(action)
-
-        for i in range(1, len(keys)):
-            drive(palm(keys.root_pos[i], keys.root_quat_xyzw[i]), keys.joints[i])
-        zero = np.zeros(6 + len(SHADOW_JOINT_ORDER))
-        for _ in range(settle_steps):
-            hand.step(zero)
-        grasp_contacts = _touching_fingers(client, hand.body, link_names, body)
-        shift = float(np.linalg.norm(np.asarray(client.getBasePositionAndOrientation(body)[0]) - record.object_pos))
-        # Release gradually: the object settles into the grip instead of being shot out by the stored squeeze.
-        for i in range(settle_steps):
-            client.changeConstraint(fixture, maxForce=fixture_force * (1.0 - (i + 1) / settle_steps))
-            hand.step(zero)
-        client.removeConstraint(fixture)
-        for _ in range(settle_steps):
-            hand.step(zero)
-        obj_start = np.asarray(client.getBasePositionAndOrientation(body)[0])
-        hand_start = np.asarray(hand.root_pose().p)
-        up = np.zeros(6 + len(SHADOW_JOINT_ORDER))
-        up[2] = lift / lift_steps
-        for _ in range(lift_steps):
-            hand.step(up)
-        for _ in range(hold_steps):
-            hand.step(zero)
-        obj_end = np.asarray(client.getBasePositionAndOrientation(body)[0])
-        hand_end = np.asarray(hand.root_pose().p)
-        fingers = _touching_fingers(client, hand.body, link_names, body)
-        object_rise = float(obj_end[2] - obj_start[2])
-        slip = float(np.linalg.norm((obj_end - obj_start) - (hand_end - hand_start)))
-        held = len(fingers) >= 2 and object_rise >= 0.5 * lift and slip < 0.025
-        return SimCheck(held, fingers, object_rise, float(hand_end[2] - hand_start[2]), slip, grasp_contacts, shift)
-    finally:
-        client.disconnect()

@@ -94,6 +94,7 @@ N_JOINTS = len(SHADOW_JOINT_ORDER)
 REJECTION_REASONS: tuple[str, ...] = (
     "no_object",  # the grasp names no usable object geometry
     "synthesis_failed",  # the synthesizer returned no grasp
+    "unplaceable",  # synthesized, but no pedestal can carry the object clear of the grasp (PlacementProbe)
     "support_collision",  # no resting pose keeps the grasp clear of the pedestal and the table
     "pregrasp_collision",  # the open hand at the pre-grasp pose touches the object
     "no_free_start",  # no collision-free random start pose was found
@@ -541,6 +542,36 @@ def run_attempt(record: GraspRecord, obj: GraspObject, seed: int, config: Trajec
         planning.disconnect()
     outcome.cpu_s = time.process_time() - started
     return outcome
+
+
+class PlacementProbe:
+    """Says, before any planning or simulation, whether a grasp can be set up on a pedestal at all.
+
+    A grasp that wraps the underside of its object leaves no room for anything to carry the object (the
+    attempt would end in ``support_collision``). The probe runs the attempt's own placement search
+    (:func:`_place`: resting poses drawn by probability, the widest and the narrowest pedestal) on one planning
+    client kept for the probe's lifetime: a few milliseconds per grasp, against seconds of synthesis and
+    simulation. Given the seed of the attempt that would run the grasp, its answer is that attempt's placement
+    (``_place`` is the first user of the attempt's generator).
+    """
+
+    def __init__(self, config: TrajectoryConfig, context: AttemptContext) -> None:
+        self.config = config
+        self.context = context
+        self.client = make_client()
+        self.hand_model = RobotBody(self.client, urdf_dir() / "shadow_hand.urdf", Pose((0.0, 0.0, 1.0)), True,
+                                    SHADOW_JOINT_ORDER)
+        self.table = load_table(self.client)
+        self.checker = HandCollisionChecker(self.client, self.hand_model.body, [], margin=0.005,
+                                            root_offset=self.hand_model._base_inertial)
+
+    def __call__(self, record: GraspRecord, obj: GraspObject, seed: int) -> bool:
+        placement = _place(record, obj, np.random.default_rng(seed), self.config, self.context, self.client,
+                           self.hand_model, self.checker, self.table, {})
+        return placement is not None
+
+    def close(self) -> None:
+        self.client.disconnect()
 
 
 def _run(record: GraspRecord, obj: GraspObject, seed: int, config: TrajectoryConfig, context: AttemptContext,

@@ -76,6 +76,9 @@ class ShadowFloating(RobotBody):
         self.base_force = base_force
         self.finger_force = finger_force
         self.finger_gain = finger_gain
+        self._finger_forces = [finger_force] * len(SHADOW_JOINT_ORDER)
+        self._finger_gains = [finger_gain] * len(SHADOW_JOINT_ORDER)
+        self._substeps: tuple[np.ndarray, np.ndarray] | None = None
         self.tcp_link = SHADOW_TCP_LINK
         self.constraint = client.createConstraint(self.body, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0],
                                                   [0, 0, 0], root_pose.p, childFrameOrientation=root_pose.q_xyzw)
@@ -94,9 +97,10 @@ class ShadowFloating(RobotBody):
         self.reset_joints(qpos)
         self.root_target = root_pose.matrix()
         self._root_from = self.root_target.copy()
+        self._substeps = None
         self.prev_target = qpos.copy()
         self._from_target = qpos.copy()
-        self._send(self.root_target, qpos)
+        self._send(np.asarray(root_pose.p, dtype=np.float64), np.asarray(root_pose.q_xyzw, dtype=np.float64), qpos)
 
     def set_action(self, action: np.ndarray) -> np.ndarray:
         """New root target and 22 coupled joint targets from a 28-D action; returns the joint targets."""
@@ -106,19 +110,32 @@ class ShadowFloating(RobotBody):
         palm_target = apply_eef_delta(palm_target.matrix(), action[:6])
         self._root_from = self.root_target
         self.root_target = palm_target @ ROOT_TO_PALM.inverse().matrix()
+        self._substeps = None
         target = np.clip(couple_targets(self.prev_target + action[6:]), self.lower, self.upper)
         self._from_target = self.prev_target
         self.prev_target = target
         return target
 
+    def _substep_roots(self, n_substeps: int) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 3) positions and (n, 4) xyzw quaternions of the root along this control step's motion.
+
+        Linear in position; spherical in orientation (the relative rotation vector scaled by the substep's
+        share). All substeps at once: one vectorised scipy call per control step instead of three scalar ones
+        per substep, which were a third of a pretraining trajectory's CPU time (measured with cProfile).
+        """
+        if self._substeps is None or len(self._substeps[0]) != n_substeps:
+            alpha = np.arange(1, n_substeps + 1, dtype=np.float64)[:, None] / n_substeps
+            start = Rotation.from_matrix(self._root_from[:3, :3])
+            rel = (Rotation.from_matrix(self.root_target[:3, :3]) * start.inv()).as_rotvec()
+            quats = (Rotation.from_rotvec(alpha * rel) * start).as_quat()
+            pos = self._root_from[:3, 3] + alpha * (self.root_target[:3, 3] - self._root_from[:3, 3])
+            self._substeps = (pos, quats)
+        return self._substeps
+
     def apply_substep(self, k: int, n_substeps: int) -> None:
         alpha = (k + 1) / n_substeps
-        root = self._root_from.copy()
-        root[:3, 3] += alpha * (self.root_target[:3, 3] - self._root_from[:3, 3])
-        # Orientation: spherical interpolation via the relative rotation vector.
-        rel = Rotation.from_matrix(self.root_target[:3, :3] @ self._root_from[:3, :3].T).as_rotvec()
-        root[:3, :3] = Rotation.from_rotvec(alpha * rel).as_matrix() @ self._root_from[:3, :3]
-        self._send(root, self._from_target + alpha * (self.prev_target - self._from_target))
+        pos, quats = self._substep_roots(n_substeps)
+        self._send(pos[k], quats[k], self._from_target + alpha * (self.prev_target - self._from_target))
 
     def step(self, action: np.ndarray, n_substeps: int = 12) -> None:
         self.set_action(action)
@@ -126,12 +143,11 @@ class ShadowFloating(RobotBody):
             self.apply_substep(k, n_substeps)
             self.client.stepSimulation()
 
-    def _send(self, root: np.ndarray, joints: np.ndarray) -> None:
-        pose = Pose.from_matrix(root)
-        self.client.changeConstraint(self.constraint, pose.p, pose.q_xyzw, maxForce=self.base_force)
+    def _send(self, pos: np.ndarray, quat_xyzw: np.ndarray, joints: np.ndarray) -> None:
+        self.client.changeConstraint(self.constraint, pos.tolist(), quat_xyzw.tolist(), maxForce=self.base_force)
         self.client.setJointMotorControlArray(
             self.body, self.joint_ids, pybullet.POSITION_CONTROL, targetPositions=joints.tolist(),
-            forces=[self.finger_force] * self.n_joints, positionGains=[self.finger_gain] * self.n_joints,
+            forces=self._finger_forces, positionGains=self._finger_gains,
         )
 
     def tcp_pose(self) -> Pose:
