@@ -85,20 +85,24 @@ def bench_robot(batch: int = 1000, repeats: int = 20, control_steps: int = 100, 
 def bench_env(task: str, obs_mode: str = "state", steps: int = 100, repeats: int = 3, seed: int = 0) -> dict[str, Any]:
     """Control steps per second of one task under seeded random actions, on the current thread.
 
-    Each repeat resets the task and runs ``steps`` control steps; the figure is the median over repeats.
+    Each repeat resets the task and runs ``steps`` control steps; the figures are medians over repeats.
+    ``steps_per_s`` divides by wall-clock time; ``cpu_steps_per_s`` by this process's CPU time
+    (``time.process_time``), which other work on a shared machine disturbs much less.
     """
     from dexcraft_pb.registration import make
 
-    rates = []
+    rates, cpu_rates = [], []
     rng = np.random.default_rng(seed)
     with make(task, obs_mode=obs_mode, max_episode_steps=10**6) as env:
         for r in range(repeats):
             env.reset(seed=seed + r)
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             for _ in range(steps):
                 env.step(rng.uniform(-0.02, 0.02, size=22))
+            cpu = time.process_time() - cpu_start
             rates.append(steps / (time.perf_counter() - start))
+            cpu_rates.append(steps / max(cpu, 1e-9))
     steps_per_s = statistics.median(rates)
     return {"task": task, "obs_mode": obs_mode, "steps": steps, "repeats": repeats,
-            "steps_per_s": round(steps_per_s, 1), "real_time_factor": round(steps_per_s / 20.0, 2),
-            "machine": machine_info()}
+            "steps_per_s": round(steps_per_s, 1), "cpu_steps_per_s": round(statistics.median(cpu_rates), 1),
+            "real_time_factor": round(steps_per_s / 20.0, 2), "machine": machine_info()}

@@ -58,6 +58,7 @@ def test_bench_env_json(capsys):
                  "--json"]) == 0
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert figures["steps_per_s"] > 0 and figures["obs_mode"] == "pointcloud"
+    assert figures["cpu_steps_per_s"] > 0  # steps per second of CPU time, next to the wall-clock figure
 
 
 def test_unknown_task_lists_the_tasks(capsys):

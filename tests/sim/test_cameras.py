@@ -6,7 +6,18 @@ import pytest
 
 from dexcraft_pb.robots.joint_orders import LEAP_KEYPOINT_LINKS
 from dexcraft_pb.robots.xarm6_leap import XArm6Leap
-from dexcraft_pb.sim.cameras import DEFAULT_CAMERAS, CameraConfig, capture, depth_to_world, scene_pointcloud
+from dexcraft_pb.sim import cameras
+from dexcraft_pb.sim.cameras import (
+    DEFAULT_CAMERAS,
+    CameraConfig,
+    PointCloudConfig,
+    capture,
+    capture_pointcloud,
+    cloud_window,
+    depth_to_world,
+    link_boxes,
+    scene_pointcloud,
+)
 
 BOX_HALF = (0.03, 0.02, 0.05)
 BOX_CENTRE = (-0.1, 0.0, 0.05)
@@ -33,10 +44,14 @@ def test_depth_unprojection_hits_a_known_plane(client):
                           CameraConfig((1, 0, 1)).projection_matrix()).shape == (4, 4, 3)
 
 
-def test_pointcloud_keeps_tool_and_hand_only_and_covers_the_tool(client):
+@pytest.mark.parametrize("path", ["frames", "window"])
+def test_pointcloud_keeps_tool_and_hand_only_and_covers_the_tool(client, path):
     robot, box, hand_links = _scene(client)
-    frames = [capture(client, cam) for cam in DEFAULT_CAMERAS]
-    points, labels = scene_pointcloud(frames, {box}, robot.body, hand_links)
+    if path == "frames":
+        frames = [capture(client, cam) for cam in DEFAULT_CAMERAS]
+        points, labels = scene_pointcloud(frames, {box}, robot.body, hand_links)
+    else:
+        points, labels = capture_pointcloud(client, DEFAULT_CAMERAS, {box}, robot.body, hand_links)
     assert points.shape == (1024, 3) and labels.shape == (1024, 2)
     assert np.all(labels.sum(-1) == 1)  # every point is the tool or the hand: no table, arm or background
     obj = points[labels[:, 0] == 1]
@@ -60,8 +75,6 @@ def test_pointcloud_is_deterministic_and_pads_small_scenes(client):
     a = scene_pointcloud(frames, {box}, robot.body, hand_links)
     b = scene_pointcloud(frames, {box}, robot.body, hand_links)
     np.testing.assert_array_equal(a[0], b[0])
-    from dexcraft_pb.sim.cameras import PointCloudConfig
-
     small = scene_pointcloud(frames, {box}, robot.body, set(), PointCloudConfig(n_points=50_000))
     assert small[0].shape == (50_000, 3) and np.all(small[1][:, 0] == 1)
     empty = scene_pointcloud(frames, {9999}, robot.body, set())
@@ -73,3 +86,66 @@ def test_rgb_is_uint8_image(client, camera):
     _scene(client)
     frame = capture(client, camera)
     assert frame.rgb.shape == (128, 128, 3) and frame.rgb.dtype == np.uint8 and frame.rgb.std() > 5
+
+
+def test_window_render_is_the_full_render_cropped(client):
+    _scene(client)
+    for camera in DEFAULT_CAMERAS:
+        full = capture(client, camera, rgb=False)
+        for window in [(40, 90, 30, 100), (10, 37, 77, 128), (5, 6, 5, 9)]:
+            part = capture(client, camera, rgb=False, window=window)
+            rows, cols = slice(window[0], window[1]), slice(window[2], window[3])
+            assert part.depth.shape == (window[1] - window[0], window[3] - window[2])
+            np.testing.assert_array_equal(part.body, full.body[rows, cols])
+            np.testing.assert_array_equal(part.link, full.link[rows, cols])
+            np.testing.assert_allclose(part.depth, full.depth[rows, cols], rtol=0, atol=1e-6)
+            np.testing.assert_allclose(part.points, full.points[rows, cols], rtol=0, atol=1e-5)
+
+
+def _padded(config=None):
+    return config or PointCloudConfig(n_points=50_000)  # no sampling: the clouds keep every pixel, in order
+
+
+def test_windowed_cloud_is_the_full_cloud(client):
+    robot, box, hand_links = _scene(client)
+    frames = [capture(client, cam, rgb=False) for cam in DEFAULT_CAMERAS]
+    full = scene_pointcloud(frames, {box}, robot.body, hand_links, _padded())
+    windowed = capture_pointcloud(client, DEFAULT_CAMERAS, {box}, robot.body, hand_links, _padded())
+    unwindowed = capture_pointcloud(client, DEFAULT_CAMERAS, {box}, robot.body, hand_links,
+                                    PointCloudConfig(n_points=50_000, window=False))
+    np.testing.assert_array_equal(windowed[1], full[1])
+    np.testing.assert_allclose(windowed[0], full[0], rtol=0, atol=1e-5)
+    np.testing.assert_array_equal(unwindowed[0], full[0])
+    boxes = link_boxes(client, {box}, robot.body, hand_links)
+    for camera in DEFAULT_CAMERAS:
+        row0, row1, col0, col1 = cloud_window(camera, boxes, 0.01)
+        assert (row1 - row0) * (col1 - col0) < 0.5 * camera.width * camera.height  # the point of the window
+
+
+def test_window_that_cuts_the_scene_falls_back_to_the_full_image(client, monkeypatch):
+    robot, box, hand_links = _scene(client)
+    full = scene_pointcloud([capture(client, cam, rgb=False) for cam in DEFAULT_CAMERAS], {box}, robot.body,
+                            hand_links, _padded())
+    centre = np.array(BOX_CENTRE)
+    # Boxes that hold only the middle of the tool: its other pixels touch the window's edge.
+    monkeypatch.setattr(cameras, "link_boxes", lambda *args: np.array([[centre - 0.005, centre + 0.005]]))
+    cut = capture_pointcloud(client, DEFAULT_CAMERAS, {box}, robot.body, hand_links, _padded())
+    np.testing.assert_array_equal(cut[0], full[0])
+
+
+def test_cloud_window_edge_cases():
+    camera = DEFAULT_CAMERAS[0]
+    behind = np.array([[[0.5, -0.1, 0.7], [0.6, 0.1, 0.8]]])  # above and behind the camera
+    assert cloud_window(camera, behind) == (0, camera.height, 0, camera.width)
+    outside = np.array([[[-0.1, 3.0, 0.0], [0.0, 3.1, 0.1]]])  # far to the side, out of view
+    assert cloud_window(camera, outside) is None
+    assert cloud_window(camera, np.zeros((0, 2, 3))) is None
+
+
+def test_pointcloud_observations_are_bitwise_repeatable(client):
+    robot, box, hand_links = _scene(client)
+    a = capture_pointcloud(client, DEFAULT_CAMERAS, {box}, robot.body, hand_links)
+    b = capture_pointcloud(client, DEFAULT_CAMERAS, {box}, robot.body, hand_links)
+    assert a[0].dtype == np.float32 and a[0].shape == (1024, 3) and a[1].shape == (1024, 2)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])

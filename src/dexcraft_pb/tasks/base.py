@@ -23,7 +23,7 @@ from dexcraft_pb.errors import UnknownNameError
 from dexcraft_pb.keys import OBS_MODES, observation_keys
 from dexcraft_pb.robots.joint_orders import LEAP_FINGER_LINKS, LEAP_KEYPOINT_LINKS
 from dexcraft_pb.robots.xarm6_leap import XArm6Leap
-from dexcraft_pb.sim.cameras import DEFAULT_CAMERAS, PointCloudConfig, capture, scene_pointcloud
+from dexcraft_pb.sim.cameras import DEFAULT_CAMERAS, PointCloudConfig, capture, capture_pointcloud, scene_pointcloud
 from dexcraft_pb.sim.client import PhysicsConfig, configure, make_client
 from dexcraft_pb.sim.pose import Pose
 from dexcraft_pb.sim.render import render_rgb
@@ -281,14 +281,17 @@ class DexToolTask:
         if self.obs_mode in ("pointcloud", "rgb", "all"):
             goal = self.ghost.pose()
             self.ghost.place(GHOST_PARKING)  # observations never see the goal ghost
-            frames = [capture(self.client, cam, rgb=self.obs_mode != "pointcloud") for cam in DEFAULT_CAMERAS]
-            self.ghost.place(goal)
-            if self.obs_mode in ("pointcloud", "all"):
-                points, labels = scene_pointcloud(frames, {self.tool.body_id}, self.robot.body, self.hand_links,
-                                                  self.pointcloud_config)
-                obs["pointcloud"], obs["point_labels"] = points, labels
-            if self.obs_mode in ("rgb", "all"):
+            if self.obs_mode == "pointcloud":  # depth + segmentation of the window around the tool and the hand
+                obs["pointcloud"], obs["point_labels"] = capture_pointcloud(
+                    self.client, DEFAULT_CAMERAS, {self.tool.body_id}, self.robot.body, self.hand_links,
+                    self.pointcloud_config)
+            else:  # one full render per camera serves the image and, in "all", the cloud
+                frames = [capture(self.client, cam) for cam in DEFAULT_CAMERAS]
+                if self.obs_mode == "all":
+                    obs["pointcloud"], obs["point_labels"] = scene_pointcloud(
+                        frames, {self.tool.body_id}, self.robot.body, self.hand_links, self.pointcloud_config)
                 obs["rgb"] = np.stack([f.rgb.transpose(2, 0, 1) for f in frames]).astype(np.uint8)
+            self.ghost.place(goal)
         return obs
 
     def observation_spec(self) -> dict[str, Any]:
