@@ -33,7 +33,7 @@ the figures of any folder):
 
 So clouds are regenerated at load time: :class:`PretrainDataset` re-renders the recorded state (hand root and
 joints from ``qpos``, object from ``tool_pose``, its mesh from ``objects/``) with the same cameras, masks and
-sampling as the simulation (:class:`~dexcraft_pb.pretrain.trajectories.SceneRenderer`): 4-12 ms per frame on
+sampling as the simulation (:class:`~dexcraft_pb.pretrain.trajectories.SceneRenderer`): about 3 ms of CPU per frame on
 one core, the same surfaces as the clouds seen while recording (tested to 4 mm at the 95th percentile; the
 farthest-point sample may pick other points).
 """

@@ -82,7 +82,7 @@ from dexcraft_pb.robots.base import RobotBody
 from dexcraft_pb.robots.joint_orders import SHADOW_JOINT_ORDER, SHADOW_KEYPOINT_LINKS
 from dexcraft_pb.robots.keypoints import KeypointFK, shadow_keypoints, to_world
 from dexcraft_pb.robots.shadow_floating import ROOT_TO_PALM, ShadowFloating, couple_targets
-from dexcraft_pb.sim.cameras import DEFAULT_CAMERAS, PointCloudConfig, capture, scene_pointcloud
+from dexcraft_pb.sim.cameras import DEFAULT_CAMERAS, PointCloudConfig, capture_pointcloud
 from dexcraft_pb.sim.client import make_client
 from dexcraft_pb.sim.pose import Pose
 from dexcraft_pb.sim.urdf import write_atomic
@@ -809,9 +809,8 @@ class _Recorder:
         row["stage"] = np.asarray(stage, dtype=np.int64)
         row["grasp"] = np.asarray(len(self.fingers_touching()) >= self.filters.min_fingers)
         if self.store_pointcloud:
-            frames = [capture(client, camera, rgb=False) for camera in DEFAULT_CAMERAS]
-            points, labels = scene_pointcloud(frames, [self.body], hand.body, [*self._hand_links, -1],
-                                              PointCloudConfig())
+            points, labels = capture_pointcloud(client, DEFAULT_CAMERAS, [self.body], hand.body,
+                                                [*self._hand_links, -1], PointCloudConfig())
             row["pointcloud"], row["point_labels"] = points, labels
         return row
 
@@ -1077,8 +1076,8 @@ class SceneRenderer:
             self.client.resetBasePositionAndOrientation(self.hand.body, base.p, base.q_xyzw)
             self.hand.reset_joints(np.asarray(q[6:], dtype=np.float64))
             self.client.resetBasePositionAndOrientation(body, tool[:3].tolist(), tool[3:].tolist())
-            frames = [capture(self.client, camera, rgb=False) for camera in DEFAULT_CAMERAS]
-            p, lab = scene_pointcloud(frames, [body], self.hand.body, self._hand_links, self.config)
+            p, lab = capture_pointcloud(self.client, DEFAULT_CAMERAS, [body], self.hand.body, self._hand_links,
+                                        self.config)
             points.append(p)
             labels.append(lab)
         return np.stack(points), np.stack(labels)
