@@ -65,8 +65,6 @@ def test_hand_targets_fill_each_finger_in_paper_order() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the 4 mm lid lip is smaller than a LEAP pad's 9.5 mm radius: the index "
-                   "cannot get under it and the lid stays shut (see the expert's module docstring)")
 def test_success_rate_over_20_seeds() -> None:
     result = run_expert("lighter", episodes=20, seed=0)
     assert result["success_rate"] >= 0.6, result["failure_reasons"]

@@ -15,19 +15,30 @@ Grasp
     case, below the lip, while the lighter is carried.
 
 Stage plan (every motion is a bounded 22-D delta action through ``env.step``)
-    1. ``preshape``: thumb and middle open 30 mm, the index forward and low (pre-placed below the lip line).
-    2. ``above`` / ``descend``: to 8 cm above the grasp pose, then straight down to it (yaw follows the lighter).
+    1. ``preshape``: thumb and middle open 30 mm, the index forward and low, 16 mm in front of the lip.
+    2. ``above`` / ``descend``: to 5 cm above the grasp pose, then straight down to it (yaw follows the lighter).
     3. ``close`` / ``squeeze``: thumb and middle to their contact pose, then to targets 12 mm inside the case.
     4. ``lift``: 10 cm straight up.
     5. ``carry``: the grasp is measured (TCP in the tool frame) and the TCP is driven to ``goal @ grasp``, so the
        lighter lands on the goal whatever the seed's spawn and goal poses.
-    6. ``ready`` / ``under`` / ``lift_lid``: the index pad is placed by IK on the *measured* lid pose: first in
-       front of the lip and below it, then under the lip's outer edge, then pushed 3 mm up into it, the target
-       following the lid as it turns so the push stays under the lip (closed loop on the lid pose, as a person
-       watching the lid would do). The episode ends when the lid passes 0.5 rad.
+    6. ``settle``: the TCP target is moved, slowly, by the tool's measured pose error until the lighter sits on
+       the goal (what arm sag and slip in the pinch left after the carry; typically 5-8°, mostly roll).
+    7. ``lift_lid``: the index pad tip goes in a straight line (1.5 mm per step) to a point 0.5 mm in front of
+       the case front and 4 mm under the lip's bottom, in the *measured* lid frame, so the target turns with
+       the lid as it opens and the finger keeps lifting the lip (closed loop on the lid pose, as a person
+       watching the lid would do). The episode ends when the lid passes 0.5 rad (tool still on the goal).
+    8. ``back_off`` / ``lift_lid2..3``: a push that stalls is backed off 10 mm out and down and tried again.
 
-Known limit (see the report): the lid's lip overhangs the case by 4 mm, less than the 9.5 mm radius of a LEAP
-fingertip pad, so a pad cannot get under it; the push mostly lands on the lid front and the lid barely moves.
+How the push works, and why it is slow: the lip overhangs the case by 4 mm, less than the 9.5 mm radius of a
+LEAP pad, so the pad cannot get under it; it meets the lip's outer bottom edge at about 50° from vertical and
+lifts it from there (0.4-7 N on a clean push). The fingertip link is 30 mm wide across the finger, so its upper
+part also touches the lid front: pressed there while the finger does not rise, it holds the lid shut by
+friction and turns the lighter in the two-pad pinch, which resists little about the pinch line. Hence no
+separate "approach, then lift" stages (an approach under the lip pressed the lid front first: the lighter
+turned 8-15°, up to 30°, in the pinch and the lid jammed on 1-4 % of seeds), but one diagonal move that rises
+while it closes in, a slow pad tip (3 mm per step stalled 4 of 18 hard seeds, 1.5 mm 1) and a retry. The
+failures left (4 of seeds 0-99, 8 of 100-199) are nearly all the reference post, a static collider 10 cm in
+front of and above the goal, in the hand's or the wrist's way at the grasp or at the goal.
 
 The module also holds what the pen expert shares: a numpy model of the LEAP fingers (tip-frame forward
 kinematics and a point IK), the 16-target builder and a waypoint whose finger targets follow the scene.
@@ -189,8 +200,20 @@ INDEX_REST = np.array([1.3, 0.1, 0.6, 0.3])  # posture the index IK leans toward
 Q_OPEN = hand_targets((1.837, 0.113, -0.393, 0.653), INDEX_CARRY, (1.202, -0.037, -0.104, 0.915))
 Q_CONTACT = hand_targets((1.837, 0.104, -0.109, 0.786), INDEX_CARRY, (1.391, -0.038, 0.0, 0.961))
 Q_SQUEEZE = hand_targets((1.837, 0.1, 0.005, 0.839), INDEX_CARRY, (1.467, -0.038, 0.042, 0.98))
-APPROACH_HEIGHT = 0.08  # m above the grasp pose before descending
+# m above the grasp pose before descending: the fingertips clear the lid by ~7 mm; the hand meets the reference
+# post (a static collider 10 cm above the goal) on the way down on 3 of seeds 0-99, against 8 from 8 cm.
+APPROACH_HEIGHT = 0.05
 LIFT_HEIGHT = 0.10  # m
+SETTLE_STEPS = 60  # at most; the stage ends as soon as the lighter sits on the goal
+SETTLE_SPEED, SETTLE_ROT = 0.002, 0.01  # m, rad per step: slow, a fast turn makes the lighter slip in the pinch
+# The lid push: the index pad tip goes, in a straight line, to a point in the lid frame PAD_CLEARANCE in front of
+# the case front and LIP_PUSH below the lip's bottom, where the pad overlaps the lip's outer bottom edge by
+# ~2 mm; the point turns with the lid, so the finger keeps lifting the lip until the lid is past the threshold.
+PAD_CLEARANCE = 0.0005
+LIP_PUSH = 0.004
+PUSH_STEP = 0.0015  # m per step of the commanded pad tip (0.03 m/s)
+PUSH_RETRIES = 2
+RETRY_BACK = 0.01  # m out from the case front and down, before another push
 
 
 def grasp_in_tool() -> np.ndarray:
@@ -206,18 +229,37 @@ def raised(pose: np.ndarray, dz: float) -> np.ndarray:
 
 
 class LighterExpert(FingerTargetExpert):
-    """Thumb-middle pinch, carry to the goal, index pushes the lid's lip up (see the module docstring)."""
+    """Thumb-middle pinch, carry to the goal, index lifts the lid's lip (see the module docstring)."""
 
-    def _index_at_lip(self, dx: float, dz: float) -> Callable[[DexToolTask], np.ndarray]:
-        """Index targets putting its pad tip at (dx, dz) from the lip's outer bottom edge, in the lid frame."""
+    def _index_to_lip(self, point: np.ndarray, max_step: float, follow_lid: bool = True
+                      ) -> Callable[[DexToolTask], np.ndarray]:
+        """Index targets moving its pad tip in a straight line (palm frame) towards ``point`` (hinge frame, m).
+
+        The hinge frame has its origin on the hinge line, x towards the lip, z up from the case top. With
+        ``follow_lid`` it is the *measured* lid frame, so once the lid starts to turn the target turns with it
+        and the push stays on the lip; otherwise it is the closed lid's frame on the measured case (to back off
+        from a lid that stuck half open). Both follow how the lighter really sits in the hand. Each step the
+        commanded tip moves at most ``max_step``: a joint-space move between two far IK solutions would sweep
+        the finger through the lid.
+        """
 
         def fn(env: DexToolTask) -> np.ndarray:
             palm_inv = np.linalg.inv(env.robot.tcp_pose().matrix())
-            lid = palm_inv @ env.tool.link_pose(env.spec.moving_link).matrix()
-            p = env.spec.params
-            point = np.array([p.length + p.lip + dx, 0.0, p.seam + dz])
-            target = lid[:3, :3] @ point + lid[:3, 3]
-            return point_ik("index", target, env.robot.prev_target[6:], PAD_TIP["index"], rest=INDEX_REST)
+            if follow_lid:
+                hinge = env.tool.link_pose(env.spec.moving_link).matrix()
+            else:
+                p = env.spec.params
+                hinge = env.tool.pose().matrix()
+                hinge[:3, 3] += hinge[:3, :3] @ np.array([-p.length / 2, 0.0, p.case_height - p.height / 2])
+            frame = palm_inv @ hinge
+            goal = frame[:3, :3] @ point + frame[:3, 3]
+            q = env.robot.prev_target[6:]
+            tip = tip_frame("index", q)
+            current = tip[:3, :3] @ PAD_TIP["index"] + tip[:3, 3]
+            delta = goal - current
+            dist = float(np.linalg.norm(delta))
+            target = goal if dist <= max_step else current + delta * (max_step / dist)
+            return point_ik("index", target, q, PAD_TIP["index"], rest=INDEX_REST)
 
         return fn
 
@@ -231,6 +273,28 @@ class LighterExpert(FingerTargetExpert):
                 self._carry = measured_grasp(e)
             return carry_to_goal(e, self._carry)
 
+        def settle(e: DexToolTask) -> np.ndarray:
+            # The TCP target moved by the tool's measured pose error (tool -> goal), every step: this takes out
+            # what the carry left (arm sag, slip in the pinch). Built on the TCP *target*, not its measured pose,
+            # so arm sag cannot make the target creep.
+            return e.goal.matrix() @ np.linalg.inv(e.tool.pose().matrix()) @ e.robot.tcp_target
+
+        p = env.spec.params
+        # Pad-tip centre in the lid frame: just clear of the case front, a little under the lip's bottom. The
+        # pad (9.5 mm radius) is wider than the 4 mm lip, so it meets the lip's outer bottom edge.
+        push_point = np.array([p.length + PAD_RADIUS + PAD_CLEARANCE, 0.0, p.seam - LIP_PUSH])
+        back_point = push_point + np.array([RETRY_BACK, 0.0, -RETRY_BACK])
+        # A push that stalls (the finger's upper link jammed on the lid front, which then holds the lid by
+        # friction) is backed off and tried again; a push that opens the lid ends the episode there.
+        push = [FingerWaypoint(None, None, steps=60, finger_speed=0.05, name="lift_lid",
+                               finger_fn=self._index_to_lip(push_point, PUSH_STEP))]
+        for k in range(PUSH_RETRIES):
+            push += [
+                FingerWaypoint(None, None, steps=15, finger_speed=0.05, name=f"back_off{k + 1}",
+                               finger_fn=self._index_to_lip(back_point, PUSH_STEP, follow_lid=False)),
+                FingerWaypoint(None, None, steps=40, finger_speed=0.05, name=f"lift_lid{k + 2}",
+                               finger_fn=self._index_to_lip(push_point, PUSH_STEP)),
+            ]
         return [
             Waypoint(None, Q_OPEN, steps=15, name="preshape"),
             Waypoint(raised(grasp, APPROACH_HEIGHT), Q_OPEN, steps=60, speed=0.015, rot_speed=0.08, name="above"),
@@ -239,11 +303,7 @@ class LighterExpert(FingerTargetExpert):
             Waypoint(None, Q_SQUEEZE, steps=20, finger_speed=0.03, name="squeeze", hold=5),
             Waypoint(raised(grasp, LIFT_HEIGHT), None, steps=40, speed=0.006, name="lift", hold=5),
             Waypoint(carry, None, steps=80, speed=0.008, rot_speed=0.04, name="carry", hold=10),
-            FingerWaypoint(None, None, steps=25, finger_speed=0.04, name="ready",
-                           finger_fn=self._index_at_lip(0.016, -0.012)),
-            FingerWaypoint(None, None, steps=30, finger_speed=0.04, name="under",
-                           finger_fn=self._index_at_lip(-0.0015, -0.014)),
-            FingerWaypoint(None, None, steps=80, finger_speed=0.02, name="lift_lid",
-                           finger_fn=self._index_at_lip(-0.0015, -0.0065)),
+            Waypoint(settle, None, steps=SETTLE_STEPS, speed=SETTLE_SPEED, rot_speed=SETTLE_ROT, name="settle"),
+            *push,
             Waypoint(None, None, steps=30, name="hold"),
         ]
