@@ -24,7 +24,12 @@ def test_quickstart_fast_runs_the_whole_pipeline(tmp_path):
     assert summary["xarm6_leap"]["keypoint_fk_vs_sim_max_err_m"] < 1e-5
     report = json.loads((out / "report.json").read_text())
     assert report["eval"]["n_episodes"] == 2 and "pc_success" in report["eval"]
-    assert (out / "report.md").read_text().startswith("# dexcraft quickstart")
+    report_md = (out / "report.md").read_text()
+    assert report_md.startswith("# dexcraft quickstart")
+    assert "## Wall time per stage" in report_md  # one row per stage, then the total
+    for stage in ("robots", "expert demos", "MimicGen", "low-level training", "high-level training", "evaluation"):
+        assert f"| {stage} | " in report_md
+    assert set(report["timings"]) >= {"mimicgen_s", "training_low_s", "training_high_s", "evaluation_s", "total_s"}
     assert (out / "run" / "low" / "checkpoints" / "last.pt").is_file()
     assert "[6/6] report" in proc.stdout
 

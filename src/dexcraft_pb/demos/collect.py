@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from dexcraft_pb.demos.dataset import DemoDataset, DemoWriter, Trajectory
+from dexcraft_pb.keys import observation_keys
 from dexcraft_pb.registration import make
 from dexcraft_pb.tasks.base import DexToolTask
 
@@ -85,16 +86,31 @@ def _with_reset(expert: Any, policy: Policy) -> Policy:
     return wrapped
 
 
+def replay_actions(env: DexToolTask, seed: int, actions: np.ndarray) -> tuple[Trajectory, dict[str, Any]]:
+    """Re-run ``actions`` from a fresh episode on ``seed`` in ``env`` (any obs mode); returns what it recorded.
+
+    Episodes are deterministic (``reset`` rebuilds the scene, actions are float32 quantities), so replaying a
+    stored trajectory's actions reproduces its states bitwise — in whatever observation mode ``env`` has. The
+    replay stops where the episode terminates, or when the actions run out.
+    """
+    obs, info = env.reset(seed=seed)
+    trajectory = Trajectory(seed=seed)
+    for action in np.asarray(actions):
+        tool, goal = env.tool.pose().as_array(), env.goal.as_array()
+        next_obs, _, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float64))
+        trajectory.add(obs, action, info, tool, goal)
+        obs = next_obs
+        if terminated or truncated:
+            break
+    return trajectory, info
+
+
 def replay(dataset: DemoDataset, index: int) -> tuple[bool, list[dict[str, np.ndarray]]]:
     """Re-run trajectory ``index``'s actions from its seed; returns (success, observations seen)."""
     td = dataset.trajectory(index)
     seed = dataset.meta["seeds"][index]
-    observations = []
-    with make(dataset.meta["task"], obs_mode=dataset.meta.get("obs_mode", "state")) as env:
-        obs, info = env.reset(seed=seed)
-        for action in td["action"].numpy():
-            observations.append(obs)
-            obs, _, terminated, truncated, info = env.step(action.astype(np.float64))
-            if terminated or truncated:
-                break
-    return bool(info["success"]), observations
+    obs_mode = dataset.meta.get("obs_mode", "state")
+    with make(dataset.meta["task"], obs_mode=obs_mode) as env:
+        trajectory, info = replay_actions(env, seed, td["action"].numpy())
+    keys = [k for k in observation_keys(obs_mode) if trajectory.steps and k in trajectory.steps[0]]
+    return bool(info["success"]), [{k: row[k] for k in keys} for row in trajectory.steps]

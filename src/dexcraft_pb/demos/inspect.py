@@ -44,4 +44,9 @@ def inspect_dataset(root: str | Path) -> dict[str, Any]:
     if attempted:
         summary["attempted_episodes"] = len(attempted)
         summary["generation_success_rate"] = len(ds) / len(attempted)
+    if "failure_reasons" in meta:
+        summary["failure_reasons"] = meta["failure_reasons"]
+    if meta.get("generation_cpu_s"):
+        summary["generation_cpu_s"] = meta["generation_cpu_s"]
+        summary["demos_per_cpu_min"] = round(60 * len(ds) / meta["generation_cpu_s"], 2)
     return summary

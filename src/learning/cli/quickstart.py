@@ -38,6 +38,12 @@ class QuickstartBudget:
     eval_episodes: int = 10
 
 
+# (timings key, stage name) in the order the stages run; report.md has one wall-time row per stage.
+STAGE_TIMINGS = (("robots_s", "robots"), ("source_demos_s", "expert demos"), ("mimicgen_s", "MimicGen"),
+                 ("training_low_s", "low-level training"), ("training_high_s", "high-level training"),
+                 ("evaluation_s", "evaluation"), ("report_s", "report"))
+
+
 def _done(path: Path) -> bool:
     return path.is_file()
 
@@ -93,8 +99,11 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     run = out / "run"
     low = train_low_level(task, train_demos, run / "low", steps=budget.low_steps, batch_size=budget.low_batch)
+    timings["training_low_s"] = time.perf_counter() - t
+    t = time.perf_counter()
     high = train_high_level(task, train_demos, run / "high", steps=budget.high_steps, batch_size=budget.high_batch)
-    timings["training_s"] = time.perf_counter() - t
+    timings["training_high_s"] = time.perf_counter() - t
+    timings["training_s"] = timings["training_low_s"] + timings["training_high_s"]
     print(f"[4/6] trained low ({budget.low_steps} steps, loss {low['final_loss']:.3g}) and high "
           f"({budget.high_steps} steps, loss {high['final_loss']:.3g}) -> {run}")
 
@@ -108,13 +117,17 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     print(f"[5/6] evaluation: success {agg['pc_success']:.0f}% (95% CI {agg['ci95'][0]:.0f}-{agg['ci95'][1]:.0f}) "
           f"over {agg['n_episodes']} episodes -> {eval_dir / 'eval_info.json'}")
 
+    t = time.perf_counter()
+    demos_summary = inspect_dataset(train_demos)
+    timings["report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - start
-    report = _report(task, budget, robots, inspect_dataset(train_demos), generated, low, high, info, timings, out)
+    report = _report(task, budget, robots, demos_summary, generated, low, high, info, timings, out)
     write_atomic(out / "report.md", report)
     summary = {"task": task, "eval": agg, "timings": {k: round(v, 1) for k, v in timings.items()},
                "mimicgen": generated, "budget": budget.__dict__}
     write_atomic(out / "report.json", json.dumps(summary, indent=2) + "\n")
-    print(f"[6/6] report: {out / 'report.md'} ({timings['total_s'] / 60:.1f} min)")
+    print(f"[6/6] report: {out / 'report.md'} ({timings['total_s'] / 60:.1f} min: "
+          + ", ".join(f"{name} {timings[key]:.0f} s" for key, name in STAGE_TIMINGS) + ")")
     return 0
 
 
@@ -128,7 +141,8 @@ def _report(task: str, budget: QuickstartBudget, robots: dict[str, Any], demos: 
         ("robots", f"16-keypoint FK vs simulator: {robots['xarm6_leap']['keypoint_fk_vs_sim_max_err_m']:.1e} m"),
         ("source demos", f"{budget.source_demos} scripted-expert demos"),
         ("MimicGen", f"{generated['num_trajectories']} demos, generation success "
-                     f"{generated['generation_success_rate']:.0%} of {generated['attempted']} attempts"),
+                     f"{generated['generation_success_rate']:.0%} of {generated['attempted']} attempts, "
+                     f"{generated.get('demos_per_cpu_min', 0):.1f} demos per CPU-minute"),
         ("training data", f"{demos['num_trajectories']} trajectories, mean length {demos['mean_length']:.0f}"),
         ("low level", f"{budget.low_steps} steps × batch {budget.low_batch}, final loss {low['final_loss']:.3g}, "
                       f"{low['samples_per_s']} samples/s"),
@@ -137,13 +151,18 @@ def _report(task: str, budget: QuickstartBudget, robots: dict[str, Any], demos: 
         ("**evaluation**", f"**success {agg['pc_success']:.0f}%** (95% CI {lo:.0f}–{hi:.0f}%) over "
                            f"{agg['n_episodes']} episodes (seeds from 100000)"),
         ("stage rates", f"grasp {rates['grasp']:.0%}, align {rates['align']:.0%}, trigger {rates['trigger']:.0%}"),
-        ("wall time", f"{timings['total_s'] / 60:.1f} min (demos {timings['source_demos_s']:.0f} s, MimicGen "
-                      f"{timings['mimicgen_s']:.0f} s, training {timings['training_s']:.0f} s, evaluation "
-                      f"{timings['evaluation_s']:.0f} s)"),
+        ("wall time", f"{timings['total_s'] / 60:.1f} min (per stage below)"),
     ]
     table = "\n".join(f"| {name} | {text} |" for name, text in rows)
+    total = timings["total_s"]
+    stage_rows = [f"| {name} | {timings[key]:.0f} s | {100 * timings[key] / total:.0f}% |"
+                  for key, name in STAGE_TIMINGS]
+    stage_rows.append(f"| **total** | **{total:.0f} s ({total / 60:.1f} min)** | 100% |")
+    stages = "\n".join(stage_rows)
     videos = "\n".join(f"![episode]({Path(p).relative_to(out)})" for p in info["video_paths"])
     return (f"# dexcraft quickstart: {task}\n\n"
             "A laptop-budget run of the whole pipeline. The numbers below are what this budget gives, not what a\n"
             "full training run reaches (100 demos and `dexcraft train ... --steps` for that).\n\n"
-            f"| stage | result |\n|---|---|\n{table}\n\n![robots](robots.png)\n\n{videos}\n")
+            f"| stage | result |\n|---|---|\n{table}\n\n"
+            f"## Wall time per stage\n\n| stage | wall time | share |\n|---|---|---|\n{stages}\n\n"
+            f"![robots](robots.png)\n\n{videos}\n")
