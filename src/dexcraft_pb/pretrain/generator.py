@@ -86,7 +86,10 @@ SOURCES = ("synth", "dexonomy")
 NO_GRASP_REASONS = frozenset({"synthesis_failed", "unplaceable", "no_object"})
 TASK_NAME = "g2d_pretrain"
 DEFAULT_SHARD_SIZE = 256
-DEFAULT_SYNTH_GROUP = 16
+# Attempts per synthesized object: one 48-candidate batch often yields 30+ accepted grasps, so 32 wastes few;
+# ~20 accepted trajectories per object is near Dexonomy's grasps-per-object ratio. Measured over a full type
+# cycle: 2,450 valid trajectories per CPU core-hour with 32, 1,852 with 16 (the latter on a busier machine).
+DEFAULT_SYNTH_GROUP = 32
 SYNTH_OBJECT_TRIES = 3  # objects a synthesizer task tries before its attempts count as synthesis failures
 SYNTH_SCALES = DEFAULT_SCALES[1:-1]  # 4-10 cm
 
