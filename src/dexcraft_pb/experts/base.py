@@ -91,6 +91,10 @@ class ScriptedExpert:
     def current(self) -> Waypoint | None:
         return self.waypoints[self._index] if self._index < len(self.waypoints) else None
 
+    def finger_targets(self, wp: Waypoint) -> np.ndarray | None:
+        """The 16 finger targets ``wp`` asks for this step (None: the fingers keep theirs)."""
+        return wp.fingers
+
     def act(self, obs: dict[str, np.ndarray] | None = None, info: dict[str, Any] | None = None) -> np.ndarray:
         """The next 22-D action (zeros once the plan is over: the robot holds its targets)."""
         robot = self.env.robot
@@ -99,15 +103,16 @@ class ScriptedExpert:
         if wp is None:
             return action
         target = wp.tcp(self.env) if callable(wp.tcp) else wp.tcp
+        fingers = self.finger_targets(wp)
         reached = True
         if target is not None:
             action[:6] = tcp_delta(robot.tcp_target, target, wp.speed, wp.rot_speed)
             err = np.linalg.norm(target[:3, 3] - robot.tcp_target[:3, 3])
             rot = Rotation.from_matrix(target[:3, :3] @ robot.tcp_target[:3, :3].T).magnitude()
             reached = bool(err <= max(wp.tolerance, 1e-4) and rot <= 0.02)
-        if wp.fingers is not None:
-            action[6:] = finger_delta(robot.prev_target[6:], wp.fingers, wp.finger_speed)
-            reached = reached and bool(np.all(np.abs(wp.fingers - robot.prev_target[6:]) < 1e-3))
+        if fingers is not None:
+            action[6:] = finger_delta(robot.prev_target[6:], fingers, wp.finger_speed)
+            reached = reached and bool(np.all(np.abs(fingers - robot.prev_target[6:]) < 1e-3))
         self._steps_in += 1
         self._held += int(reached)
         if self._steps_in >= wp.steps or self._held > wp.hold:

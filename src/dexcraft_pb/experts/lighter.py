@@ -48,12 +48,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexcraft_pb.experts.base import ScriptedExpert, Waypoint, carry_to_goal, finger_delta, measured_grasp, tcp_delta
+from dexcraft_pb.experts.base import ScriptedExpert, Waypoint, carry_to_goal, measured_grasp
 from dexcraft_pb.robots.joint_orders import LEAP_JOINT_ORDER
 from dexcraft_pb.robots.leap_model import leap_joint_specs
 from dexcraft_pb.tasks.base import DexToolTask
@@ -156,35 +155,14 @@ class FingerWaypoint(Waypoint):
 class FingerTargetExpert(ScriptedExpert):
     """``ScriptedExpert`` that also accepts ``FingerWaypoint``: finger targets that follow the measured scene.
 
-    ``experts.base.ScriptedExpert.act`` takes fixed finger targets only; this is the same stepping rule with the
-    finger targets evaluated per step when the waypoint carries a ``finger_fn``.
+    The stepping rule is ``ScriptedExpert.act``'s; only the finger targets are evaluated per step when the
+    waypoint carries a ``finger_fn``.
     """
 
-    def act(self, obs: dict[str, np.ndarray] | None = None, info: dict[str, Any] | None = None) -> np.ndarray:
-        robot = self.env.robot
-        action = np.zeros(22)
-        wp = self.current
-        if wp is None:
-            return action
-        target = wp.tcp(self.env) if callable(wp.tcp) else wp.tcp
-        fingers = wp.fingers
+    def finger_targets(self, wp: Waypoint) -> np.ndarray | None:
         if isinstance(wp, FingerWaypoint) and wp.finger_fn is not None:
-            fingers = wp.finger_fn(self.env)
-        reached = True
-        if target is not None:
-            action[:6] = tcp_delta(robot.tcp_target, target, wp.speed, wp.rot_speed)
-            err = np.linalg.norm(target[:3, 3] - robot.tcp_target[:3, 3])
-            rot = Rotation.from_matrix(target[:3, :3] @ robot.tcp_target[:3, :3].T).magnitude()
-            reached = bool(err <= max(wp.tolerance, 1e-4) and rot <= 0.02)
-        if fingers is not None:
-            action[6:] = finger_delta(robot.prev_target[6:], fingers, wp.finger_speed)
-            reached = reached and bool(np.all(np.abs(fingers - robot.prev_target[6:]) < 1e-3))
-        self._steps_in += 1
-        self._held += int(reached)
-        if self._steps_in >= wp.steps or self._held > wp.hold:
-            self._index += 1
-            self._steps_in = self._held = 0
-        return action
+            return wp.finger_fn(self.env)
+        return wp.fingers
 
 
 # ----------------------------------------------------------------------------- lighter grasp
