@@ -87,3 +87,23 @@ def test_writer_resumes_and_drops_partial_trajectories(tmp_path):
     assert len(writer) == 1 and not list(root.glob(".tmp-*"))
     with pytest.raises(DatasetError, match="task"):
         DemoWriter(root, {"task": "pen", "hand": "leap", "source": "random", "obs_mode": "state"})
+
+
+def test_reobserve_renders_clouds_and_refuses_a_changed_scene(tmp_path):
+    from dexcraft_pb.demos.collect import reobserve_demos
+
+    root = _write(tmp_path, n=2, steps=8, obs_mode="state")
+    out = tmp_path / "clouds"
+    summary = reobserve_demos(root, out, obs_mode="pointcloud", progress=False)
+    assert summary["num_trajectories"] == 2
+    clouds, states = DemoDataset(out, required_keys=("pointcloud", "point_labels")), DemoDataset(root)
+    assert clouds.meta["obs_mode"] == "pointcloud" and clouds.meta["seeds"] == states.meta["seeds"]
+    for index in range(2):
+        np.testing.assert_array_equal(clouds.trajectory(index)["qpos"], states.trajectory(index)["qpos"])
+        np.testing.assert_array_equal(clouds.trajectory(index)["action"], states.trajectory(index)["action"])
+    # A trajectory that no longer replays to its states (here: its seed was changed) is refused.
+    meta = json.loads((root / "meta.json").read_text())
+    meta["seeds"] = [s + 100 for s in meta["seeds"]]
+    (root / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match="does not replay"):
+        reobserve_demos(root, tmp_path / "other", progress=False)

@@ -24,16 +24,33 @@ def test_observations_match_the_contract(task):
         for name, spec in observation_keys("pointcloud").items():
             assert obs[name].shape == spec.shape and obs[name].dtype == spec.dtype, name
         assert not info["success"] and info["stage"] == 0
-        # Point cloud: 1024 tool/hand points, no table or arm points, and the tool's points lie on the tool.
+        # Point cloud: 1024 object/hand points, no table or arm points; object points lie on the tool or on the
+        # reference object.
         labels = obs["point_labels"]
         assert np.all(labels.sum(-1) == 1)
-        tool_points = obs["pointcloud"][labels[:, 0] == 1]
+        object_points = obs["pointcloud"][labels[:, 0] == 1]
         lo, hi = _tool_aabb(env)
+        ref_lo, ref_hi = (np.asarray(v) for v in env.client.getAABB(env.reference_body))
+        on_tool = np.all((object_points >= lo - 0.006) & (object_points <= hi + 0.006), axis=1)
+        on_reference = np.all((object_points >= ref_lo - 0.006) & (object_points <= ref_hi + 0.006), axis=1)
+        assert np.all(on_tool | on_reference)
+        tool_points = object_points[on_tool]
         assert len(tool_points) >= 20
-        assert np.all(tool_points >= lo - 0.006) and np.all(tool_points <= hi + 0.006)
         span = tool_points.max(0) - tool_points.min(0)
         assert np.all(span >= 0.4 * (hi - lo) - 0.004)  # covers the tool, not one corner of it
         assert np.all(tool_points[:, 2] >= 0.01)  # nothing from the table surface
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_the_reference_object_is_in_the_cloud(task):
+    # The goal is observed through the reference object placed relative to it (the ghost stays hidden).
+    with make(task, obs_mode="pointcloud") as env:
+        for seed in range(2):
+            obs, _ = env.reset(seed=seed)
+            objects = obs["pointcloud"][obs["point_labels"][:, 0] == 1]
+            lo, hi = (np.asarray(v) for v in env.client.getAABB(env.reference_body))
+            on_reference = np.all((objects >= lo - 0.003) & (objects <= hi + 0.003), axis=1)
+            assert on_reference.sum() >= 20, (task, seed, int(on_reference.sum()))
 
 
 def _tool_aabb(env) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from dexcraft_pb.demos.dataset import DemoDataset, DemoWriter, Trajectory
+from dexcraft_pb.demos.dataset import DatasetError, DemoDataset, DemoWriter, Trajectory
 from dexcraft_pb.keys import observation_keys
 from dexcraft_pb.registration import make
 from dexcraft_pb.tasks.base import DexToolTask
@@ -114,3 +114,39 @@ def replay(dataset: DemoDataset, index: int) -> tuple[bool, list[dict[str, np.nd
         trajectory, info = replay_actions(env, seed, td["action"].numpy())
     keys = [k for k in observation_keys(obs_mode) if trajectory.steps and k in trajectory.steps[0]]
     return bool(info["success"]), [{k: row[k] for k in keys} for row in trajectory.steps]
+
+
+def reobserve_demos(source: str | Path, out: str | Path, obs_mode: str = "pointcloud",
+                    progress: bool = True) -> dict[str, Any]:
+    """Re-record a dataset's observations: replay every trajectory's actions from its seed in ``obs_mode``.
+
+    Physics does not depend on what the cameras see, so the replayed states are the stored ones; a replay whose
+    joint positions, tool poses or outcome differ from the stored trajectory is an error (the scene changed since it was
+    recorded). Use it to render clouds of demos collected in ``state`` mode, or to refresh them after the
+    observation changed. ``out`` resumes where a killed run stopped.
+    """
+    dataset = DemoDataset(source)
+    meta = {k: v for k, v in dataset.meta.items()
+            if k not in ("format", "version", "num_trajectories", "num_steps", "seeds")}
+    meta.update(obs_mode=obs_mode, reobserved_from=str(source))
+    writer = DemoWriter(out, meta)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(dataset), initial=len(writer), desc=f"reobserve {dataset.meta['task']}", unit="demo")
+    with make(dataset.meta["task"], obs_mode=obs_mode) as env:
+        for index in range(len(writer), len(dataset)):
+            td = dataset.trajectory(index)
+            seed = int(dataset.meta["seeds"][index])
+            trajectory, info = replay_actions(env, seed, td["action"].numpy())
+            same = all(np.array_equal(np.stack([row[key] for row in trajectory.steps]), td[key].numpy())
+                       for key in ("qpos", "tool_pose")) if len(trajectory) == len(td) else False
+            if not same or bool(info["success"]) != bool(td["success"][-1]):
+                raise DatasetError(f"{source}: trajectory {index} (seed {seed}) does not replay to its stored states")
+            writer.add(trajectory)
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    return {"task": dataset.meta["task"], "num_trajectories": len(writer), "obs_mode": obs_mode, "out": str(out)}

@@ -283,16 +283,22 @@ class DexToolTask:
             self.ghost.place(GHOST_PARKING)  # observations never see the goal ghost
             if self.obs_mode == "pointcloud":  # depth + segmentation of the window around the tool and the hand
                 obs["pointcloud"], obs["point_labels"] = capture_pointcloud(
-                    self.client, DEFAULT_CAMERAS, {self.tool.body_id}, self.robot.body, self.hand_links,
+                    self.client, DEFAULT_CAMERAS, self.observed_objects, self.robot.body, self.hand_links,
                     self.pointcloud_config)
             else:  # one full render per camera serves the image and, in "all", the cloud
                 frames = [capture(self.client, cam) for cam in DEFAULT_CAMERAS]
                 if self.obs_mode == "all":
                     obs["pointcloud"], obs["point_labels"] = scene_pointcloud(
-                        frames, {self.tool.body_id}, self.robot.body, self.hand_links, self.pointcloud_config)
+                        frames, self.observed_objects, self.robot.body, self.hand_links, self.pointcloud_config)
                 obs["rgb"] = np.stack([f.rgb.transpose(2, 0, 1) for f in frames]).astype(np.uint8)
             self.ghost.place(goal)
         return obs
+
+    @property
+    def observed_objects(self) -> set[int]:
+        """Bodies the cloud labels ``is_object``: the tool and the reference object, which marks the goal (the
+        policy sees where to bring the tool; the goal ghost itself stays hidden)."""
+        return {self.tool.body_id, self.reference_body}
 
     def observation_spec(self) -> dict[str, Any]:
         return observation_keys(self.obs_mode)

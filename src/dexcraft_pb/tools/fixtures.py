@@ -83,7 +83,9 @@ class ReferenceMarker:
         return (hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
 
     def build(self) -> Robot:
-        shape = Shape(self.geometry, rpy=self.rpy, collide=self.collide)
+        # The shape always gets a collision geometry: a drawn-only marker is switched off by its collision filter
+        # at load time (``load_fixture``) instead, so its AABB still frames it for the cameras' render windows.
+        shape = Shape(self.geometry, rpy=self.rpy, collide=True)
         return Robot(
             self.name, [Link(self.name, self.mass, (shape,), rgba=self.rgba, contact=TOOL_CONTACT)], []
         )
@@ -176,13 +178,15 @@ def reference_for(tool: str | ToolParams | ToolSpec) -> Placement:
         marker = ReferenceMarker("pen_marker", Cylinder(0.02, 0.003))
         return Placement(marker, Pose((0.0, 0.0, -spec.rest_half_height - 0.02)))
     if isinstance(p, PliersParams):
-        # A wire across the jaws, 3 cm from the pivot; drawn only so the jaws can close on it.
-        marker = ReferenceMarker("pliers_marker", Cylinder(0.003, 0.03), collide=False)
+        # A wire across the jaws, 3 cm from the pivot; drawn only so the jaws can close on it. It is 8 cm long so it
+        # sticks out on both sides of the jaws, where the cameras see it (the goal is observed through it).
+        marker = ReferenceMarker("pliers_marker", Cylinder(0.004, 0.08), collide=False)
         return Placement(marker, Pose((0.03, 0.0, 0.0)))
     if isinstance(p, StaplerParams):
-        # A few sheets of paper on the base under the front of the arm; drawn only so the arm can close.
+        # A few sheets of paper on the base under the front of the arm; drawn only so the arm can close. They are
+        # 8 cm wide so they stick out on both sides of the stapler, where the cameras see them.
         plate_top = p.plate_height - p.height / 2
-        marker = ReferenceMarker("stapler_marker", Box((0.04, 0.03, 0.003)), collide=False)
+        marker = ReferenceMarker("stapler_marker", Box((0.04, 0.08, 0.003)), collide=False)
         return Placement(marker, Pose((p.length / 2 - 0.03, 0.0, plate_top + 0.002)))
     raise ValueError(f"no reference object for tool {spec.name!r}")
 
@@ -232,7 +236,11 @@ def load_fixture(
     cache_dir: str | os.PathLike[str] | None = None,
 ) -> int:
     """Load a fixture at ``pose`` (its frame) and return the body id."""
-    return load_robot(client, fixture.build(), pose, fixed_base=fixture.fixed, cache_dir=cache_dir)
+    body = load_robot(client, fixture.build(), pose, fixed_base=fixture.fixed, cache_dir=cache_dir)
+    if isinstance(fixture, ReferenceMarker) and not fixture.collide:
+        for link in range(-1, client.getNumJoints(body)):
+            client.setCollisionFilterGroupMask(body, link, 0, 0)  # drawn only: touches nothing
+    return body
 
 
 def ghost_robot(robot: Robot, rgba: RGBA = GHOST_RGBA) -> Robot:

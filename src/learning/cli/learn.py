@@ -8,6 +8,10 @@ from pathlib import Path
 
 from dexcraft_pb.errors import DexcraftError
 
+# The laptop training budget per level (about 15 CPU-minutes each on one core for a 100-demo set).
+DEFAULT_STEPS = {"low": 3000, "high": 2500}
+DEFAULT_BATCH = {"low": 64, "high": 16}
+
 
 def cmd_train(args: argparse.Namespace) -> int:
     import torch
@@ -16,13 +20,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.level == "low":
         from learning.train.low_level import train_low_level
 
-        summary = train_low_level(args.task, args.demos, args.out, preset=args.config, steps=args.steps,
-                                  batch_size=args.batch_size or 32, seed=args.seed, progress=not args.json)
+        summary = train_low_level(args.task, args.demos, args.out, preset=args.config,
+                                  steps=args.steps or DEFAULT_STEPS["low"],
+                                  batch_size=args.batch_size or DEFAULT_BATCH["low"], seed=args.seed,
+                                  progress=not args.json)
     else:
         from learning.train.high_level import train_high_level
 
-        summary = train_high_level(args.task, args.demos, args.out, preset=args.config, steps=args.steps,
-                                   batch_size=args.batch_size or 16, seed=args.seed, progress=not args.json)
+        summary = train_high_level(args.task, args.demos, args.out, preset=args.config,
+                                   steps=args.steps or DEFAULT_STEPS["high"],
+                                   batch_size=args.batch_size or DEFAULT_BATCH["high"], seed=args.seed,
+                                   progress=not args.json)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -40,11 +48,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if not (run / level / "checkpoints" / "last.pt").is_file():
             raise DexcraftError(f"{run}: no trained {level} level (expected {run / level}/checkpoints/last.pt)")
     factory = HierarchicalFactory(str(run), args.task, subgoal_filter=args.subgoal_filter,
-                                  oracle_demos=args.oracle, seed=args.seed)
+                                  oracle_demos=args.oracle, seed=args.seed, subgoal_mode=args.subgoal == "mode")
     out = Path(args.out) if args.out else run / f"eval_{args.task}"
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
-                    meta={"run": str(run), "subgoal_filter": args.subgoal_filter, "oracle": args.oracle})
+                    meta={"run": str(run), "subgoal_filter": args.subgoal_filter, "subgoal": args.subgoal,
+                          "oracle": args.oracle})
     agg = info["aggregated"]
     if args.json:
         print(json.dumps({"task": args.task, "eval_info": str(out / "eval_info.json"), **agg}))

@@ -14,6 +14,7 @@ from typing import NoReturn
 
 from dexcraft_pb.errors import DexcraftError
 from learning.cli import learn, sim
+from learning.cli.learn import DEFAULT_BATCH, DEFAULT_STEPS
 from learning.cli.quickstart import cmd_quickstart
 
 # The six DexCraft tasks (paper order); kept here so parsing does not import the simulator.
@@ -113,6 +114,15 @@ def build_parser() -> Parser:
     teleop.add_argument("--out", required=True, help="dataset folder")
     teleop.add_argument("--seed", type=int, default=0, help="first episode seed (default: %(default)s)")
     teleop.set_defaults(func=sim.cmd_demos_teleop)
+    reobserve = demos.add_parser("reobserve", help="re-record a dataset's observations by replaying its actions",
+                                 description="Replay every trajectory's actions from its seed and store what the "
+                                             "cameras see now (the states must replay bitwise). Resumable.")
+    reobserve.add_argument("source", help="dataset folder to replay")
+    reobserve.add_argument("--out", required=True, help="output dataset folder (reopened folders resume)")
+    reobserve.add_argument("--obs", choices=("state", "pointcloud", "all"), default="pointcloud",
+                           help="observation mode stored (default: %(default)s)")
+    _json_flag(reobserve)
+    reobserve.set_defaults(func=sim.cmd_demos_reobserve)
     inspect = demos.add_parser("inspect", help="counts, lengths, success, stage durations, sub-goal frames")
     inspect.add_argument("path", help="dataset folder")
     _json_flag(inspect)
@@ -127,8 +137,10 @@ def build_parser() -> Parser:
     train.add_argument("--config", choices=("laptop", "paper"), default="laptop",
                        help="laptop: sized for 2 CPU cores; paper: the paper's hyperparameters")
     train.add_argument("--out", required=True, help="run folder (e.g. runs/pen/low)")
-    train.add_argument("--steps", type=_positive, default=2000, help="optimizer steps (default: %(default)s)")
-    train.add_argument("--batch-size", type=_positive, help="default 32 (low) / 16 (high)")
+    train.add_argument("--steps", type=_positive,
+                       help=f"optimizer steps (default: {DEFAULT_STEPS['low']} low / {DEFAULT_STEPS['high']} high)")
+    train.add_argument("--batch-size", type=_positive,
+                       help=f"default {DEFAULT_BATCH['low']} (low) / {DEFAULT_BATCH['high']} (high)")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
     _json_flag(train)
@@ -141,6 +153,9 @@ def build_parser() -> Parser:
     evaluate.add_argument("--workers", type=_positive, default=1, help="worker processes (default: %(default)s)")
     evaluate.add_argument("--seed", type=int, default=100_000, help="first seed, disjoint from demo seeds")
     evaluate.add_argument("--subgoal-filter", choices=("kalman",), help="smooth sub-goals over time")
+    evaluate.add_argument("--subgoal", choices=("sample", "mode"), default="sample",
+                          help="sub-goal from a sampled GMM anchor (the paper) or the most likely one "
+                               "(default: %(default)s)")
     evaluate.add_argument("--oracle", help="demo folder: use its ground-truth sub-goals (same seeds)")
     evaluate.add_argument("--videos", type=int, default=2, help="GIFs of the first episodes (default: 2)")
     evaluate.add_argument("--out", help="output folder (default: RUN/eval_TASK)")

@@ -174,6 +174,17 @@ def cmd_demos_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demos_reobserve(args: argparse.Namespace) -> int:
+    from dexcraft_pb.demos.collect import reobserve_demos
+
+    summary = reobserve_demos(args.source, args.out, obs_mode=args.obs, progress=not args.json)
+    if args.json:
+        print_json_last(summary)
+    else:
+        print(f"{summary['num_trajectories']} {summary['task']} demos re-observed ({args.obs}) in {summary['out']}")
+    return 0
+
+
 def cmd_demos_inspect(args: argparse.Namespace) -> int:
     from dexcraft_pb.demos.inspect import inspect_dataset
 

@@ -10,6 +10,10 @@ class MinMaxNormalizer(nn.Module):
     """Maps each feature from its [low, high] range to [-1, 1]; constant features map to 0.
 
     The range is a buffer, so it travels inside the policy's ``state_dict`` and loads with ``weights_only``.
+    ``eps`` is the smallest span a feature is scaled by. For actions a tiny one is right (a joint the demos never
+    move is predicted as a constant); for observations it must be a physical scale, because a feature that is
+    nearly constant in the demos (an unused finger's target, a joint pinned by contact) still drifts by a few
+    milliradians in a rollout, and dividing that by a span of 1e-4 feeds the network values in the hundreds.
     """
 
     def __init__(self, dim: int, eps: float = 1e-4) -> None:

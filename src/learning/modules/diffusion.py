@@ -163,7 +163,10 @@ class GoalDiffusionConfig:
             out_dim=64,
             state_mlp_dims=(64, 64),
         )
-        return cls(action_dim=action_dim, encoder=encoder, down_dims=(64, 128), prediction_type="sample")
+        # lr 1e-3 instead of the paper's 1e-4: a 1.8 M-parameter network on a CPU budget of a few thousand steps.
+        # Measured on pliers (100 demos, batch 64, 256 scene points): diffusion loss 0.0052 vs 0.0094 after 900
+        # steps.
+        return cls(action_dim=action_dim, encoder=encoder, down_dims=(64, 128), prediction_type="sample", lr=1e-3)
 
     def __post_init__(self) -> None:
         if self.prediction_type not in ("epsilon", "sample", "v_prediction"):

@@ -8,8 +8,10 @@ Options:
 - ``subgoal_filter="kalman"`` smooths successive sub-goals with a constant-position Kalman filter (filterpy).
   A new sub-goal far from the filtered one (mean keypoint distance above ``stage_gate``) means the task has
   moved to its next stage, and the filter restarts there instead of averaging across stages.
+- ``subgoal_mode``: the most likely anchor's sub-goal instead of a sampled anchor's (the paper samples).
 - ``oracle``: ground-truth sub-goals of a demonstration (its stage-end keypoints) instead of the high level;
-  the next one is used once the hand is within ``oracle_threshold`` of the current one.
+  the next one is used once the hand is within ``oracle_threshold`` of the current one, or once the task's
+  stage has moved past it.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ class HierarchicalPolicy:
 
     def __init__(self, low: GoalDiffusionPolicy, high: SubgoalPolicy | None = None,
                  subgoal_filter: str | None = None, oracle: np.ndarray | None = None,
-                 oracle_threshold: float = 0.03, seed: int = 0) -> None:
+                 oracle_threshold: float = 0.01, seed: int = 0, subgoal_mode: bool = False) -> None:
         if high is None and oracle is None:
             raise ValueError("a hierarchical policy needs a high level or oracle sub-goals")
         self.low, self.high = low, high
@@ -78,6 +80,7 @@ class HierarchicalPolicy:
         self.filter = SubgoalKalman(3 * low.config.num_keypoints) if subgoal_filter == "kalman" else None
         self.oracle = oracle
         self.oracle_threshold = oracle_threshold
+        self.subgoal_mode = subgoal_mode
         self.seed = seed
         self.reset()
 
@@ -90,16 +93,19 @@ class HierarchicalPolicy:
         if self.filter is not None:
             self.filter.reset()
 
-    def _subgoal(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+    def _subgoal(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
         if self.oracle is not None:
             hand = obs["hand_kp"]
+            if info is not None and "stage" in info:  # the task already moved on: so does the oracle
+                self.oracle_index = max(self.oracle_index, min(int(info["stage"]), len(self.oracle) - 1))
             while (self.oracle_index < len(self.oracle) - 1
                    and np.linalg.norm(hand - self.oracle[self.oracle_index], axis=-1).mean() < self.oracle_threshold):
                 self.oracle_index += 1
             return self.oracle[self.oracle_index]
         assert self.high is not None
         goal = self.high.predict(torch.as_tensor(obs["pointcloud"])[None], torch.as_tensor(obs["point_labels"])[None],
-                                 torch.as_tensor(obs["hand_kp"])[None], generator=self.generator)[0].numpy()
+                                 torch.as_tensor(obs["hand_kp"])[None], mode=self.subgoal_mode,
+                                 generator=self.generator)[0].numpy()
         return self.filter.update(goal) if self.filter is not None else goal
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
@@ -107,7 +113,7 @@ class HierarchicalPolicy:
         while len(self.history) < self.n_obs:
             self.history.appendleft(obs)  # episode start: repeat the first frame, as the training padding does
         if not self.queue:
-            self.subgoal = self._subgoal(obs)
+            self.subgoal = self._subgoal(obs, info)
             window = TensorDict({key: torch.as_tensor(np.stack([o[key] for o in self.history]))[None]
                                  for key in WINDOW_KEYS}, batch_size=[1])
             goal = torch.as_tensor(self.subgoal, dtype=torch.float32)[None]
@@ -120,9 +126,9 @@ class HierarchicalFactory:
     """Picklable policy factory for ``learning.eval.rollout.evaluate``: loads the run in each worker."""
 
     def __init__(self, run: str, task: str, subgoal_filter: str | None = None, oracle_demos: str | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, subgoal_mode: bool = False) -> None:
         self.run, self.task, self.subgoal_filter = run, task, subgoal_filter
-        self.oracle_demos, self.seed = oracle_demos, seed
+        self.oracle_demos, self.seed, self.subgoal_mode = oracle_demos, seed, subgoal_mode
 
     def __call__(self, env: Any) -> Any:
         from pathlib import Path
@@ -135,7 +141,8 @@ class HierarchicalFactory:
         if self.oracle_demos is not None:
             return OraclePolicy(low, self.oracle_demos, env)
         high = load_high_level(Path(self.run) / "high", task=self.task)
-        return HierarchicalPolicy(low, high, subgoal_filter=self.subgoal_filter, seed=self.seed)
+        return HierarchicalPolicy(low, high, subgoal_filter=self.subgoal_filter, seed=self.seed,
+                                  subgoal_mode=self.subgoal_mode)
 
 
 class OraclePolicy:

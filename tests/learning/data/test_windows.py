@@ -59,3 +59,35 @@ def test_normalizer_maps_to_unit_range_and_back():
     torch.testing.assert_close(state.normalize(data), z)
     with pytest.raises(ValueError, match="NaN"):
         MinMaxNormalizer(2).fit(torch.tensor([[float("nan"), 0.0]]))
+
+
+def test_state_normalizer_does_not_blow_up_features_the_demos_held_still():
+    from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
+
+    policy = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(preset="laptop"))
+    states = torch.zeros(50, 73)
+    states[:, 0] = torch.linspace(-1.0, 1.0, 50)  # one moving joint, 72 that never move
+    policy.state_norm.fit(states)
+    drifted = torch.zeros(1, 73)
+    drifted[0, 1:] = 0.005  # a few milliradians of drift in a rollout
+    assert policy.state_norm.normalize(drifted)[0, 1:].abs().max() <= 0.1 + 1e-6
+    assert policy.state_norm.normalize(states)[:, 0].abs().max() <= 1 + 1e-6
+
+
+def test_random_point_subset_keeps_one_subset_per_window():
+    from learning.data.augment import jitter, random_point_subset
+
+    points = torch.randn(3, 2, 50, 3)
+    points[:, 1] = points[:, 0] + 1.0  # frame 1 is frame 0 shifted: a shared subset keeps the shift
+    labels = torch.nn.functional.one_hot(torch.randint(0, 2, (3, 2, 50)), 2).float()
+    sub, sub_labels = random_point_subset(points, labels, 20, torch.Generator().manual_seed(0))
+    assert sub.shape == (3, 2, 20, 3) and sub_labels.shape == (3, 2, 20, 2)
+    torch.testing.assert_close(sub[:, 1], sub[:, 0] + 1.0)
+    for b in range(3):  # every kept point (and its label) is a distinct point of its own cloud
+        match = (sub[b, 0][:, None] == points[b, 0][None]).all(-1)
+        assert (match.sum(1) == 1).all() and len(set(match.float().argmax(1).tolist())) == 20
+        torch.testing.assert_close(sub_labels[b, 0], labels[b, 0][match.float().argmax(1)])
+    again, _ = random_point_subset(points, labels, 20, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(again, sub)  # same generator, same subset
+    assert random_point_subset(points, labels, 0)[0] is points and random_point_subset(points, labels, 99)[0] is points
+    assert jitter(points, 0.0) is points and not torch.equal(jitter(points, 0.01), points)

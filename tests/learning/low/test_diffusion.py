@@ -197,7 +197,8 @@ def test_ema_copies_then_averages() -> None:
 
 
 def test_optimizer_and_cosine_warmup() -> None:
-    config = GoalDiffusionConfig.laptop()
+    config = GoalDiffusionConfig.paper()  # the paper's AdamW + schedule (the laptop preset raises lr to 1e-3)
+    assert GoalDiffusionConfig.laptop().lr == pytest.approx(1e-3)
     model = GoalConditionedDiffusion(_tiny())
     optimizer, scheduler = make_optimizer_and_scheduler(model, config, total_steps=2000)
     group = optimizer.param_groups[0]

@@ -102,6 +102,10 @@ def test_train_and_eval_cli_end_to_end(demos, tmp_path):
                  "--subgoal-filter", "kalman", "--videos", "0", "--out", str(tmp_path / "again")]) == 0
     again = json.loads((tmp_path / "again" / "eval_info.json").read_text())
     assert [r["sum_reward"] for r in again["per_episode"]] == [r["sum_reward"] for r in info["per_episode"]]
+    # the most likely sub-goal instead of a sampled one
+    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "1", "--max-steps", "8",
+                 "--subgoal", "mode", "--videos", "0", "--out", str(tmp_path / "mode")]) == 0
+    assert json.loads((tmp_path / "mode" / "eval_info.json").read_text())["subgoal"] == "mode"
 
 
 def test_kalman_smooths_and_restarts_on_a_stage_change():
@@ -114,3 +118,19 @@ def test_kalman_smooths_and_restarts_on_a_stage_change():
     assert np.abs(filtered[-1]).mean() < 0.006  # well below the 0.01 measurement noise
     jump = np.full((16, 3), 0.3)
     np.testing.assert_allclose(kf.update(jump), jump)  # a new stage: no blending with the old sub-goal
+
+
+def test_oracle_sub_goals_follow_the_hand_and_the_task_stage():
+    from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
+    from learning.policies.hierarchical import HierarchicalPolicy
+
+    low = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(preset="laptop"))
+    oracle = np.stack([np.full((16, 3), v) for v in (0.0, 1.0, 2.0)])
+    policy = HierarchicalPolicy(low, oracle=oracle, oracle_threshold=0.03)
+    far = {"hand_kp": np.full((16, 3), 5.0)}
+    assert policy._subgoal(far, {"stage": 0})[0, 0] == 0.0  # not there yet: keep the first sub-goal
+    assert policy._subgoal({"hand_kp": np.full((16, 3), 0.01)}, {"stage": 0})[0, 0] == 1.0  # reached it
+    assert policy._subgoal(far, {"stage": 2})[0, 0] == 2.0  # the task moved on: so does the oracle
+    assert policy._subgoal(far, {"stage": 1})[0, 0] == 2.0  # never back
+    policy.reset()
+    assert policy._subgoal(far, None)[0, 0] == 0.0

@@ -10,6 +10,7 @@ from learning.modules.pointnet2 import PointNet2Config
 from learning.objectives.gmm_nll import PAPER_SIGMAS, PAPER_UNIFORM_WEIGHT
 
 PRESETS = ("laptop", "paper")
+LAPTOP_SCENE_POINTS = 512
 # Per-point input features: one-hot [scene object, scene hand, current-hand keypoint].
 N_POINT_FEATURES = 3
 
@@ -22,6 +23,8 @@ class SubgoalPolicyConfig:
     sigmas, uniform_weight: the multi-sigma NLL (paper: 0.01 … 0.5 m, 0.1).
     pointcloud_noise: std of Gaussian jitter on training clouds, m.
     backbone: PointNet++ configuration (built from the preset when None).
+    scene_points: scene points fed to the backbone per call, a random subset of the cloud (0: all of it;
+        None: the preset's choice — laptop 512, paper 0).
     """
 
     preset: str = "laptop"
@@ -30,10 +33,13 @@ class SubgoalPolicyConfig:
     uniform_weight: float = PAPER_UNIFORM_WEIGHT
     pointcloud_noise: float = 0.002
     backbone: PointNet2Config | None = None
+    scene_points: int | None = None
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; presets: {', '.join(PRESETS)}")
+        if self.scene_points is None:
+            self.scene_points = LAPTOP_SCENE_POINTS if self.preset == "laptop" else 0
         if self.backbone is None:
             factory = PointNet2Config.laptop if self.preset == "laptop" else PointNet2Config.paper
             self.backbone = factory(in_features=N_POINT_FEATURES)

@@ -12,6 +12,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
+from learning.data.augment import jitter, random_point_subset
 from learning.data.keys import GOAL_HAND_KP
 from learning.modules.dense_gmm import DenseGMMHead, DenseGMMNet, mode_subgoal, sample_subgoal
 from learning.modules.pointnet2 import PointNet2MSG
@@ -43,10 +44,11 @@ class SubgoalPolicy(nn.Module):
         return self.net(xyz, features)
 
     def compute_loss(self, batch: TensorDictBase) -> Tensor:
-        points = batch["pointcloud"].to(torch.float32)
-        if self.config.pointcloud_noise > 0:
-            points = points + self.config.pointcloud_noise * torch.randn_like(points)
-        means, logits = self.forward_gmm(points, batch["point_labels"], batch["hand_kp"].to(torch.float32))
+        # A random subset of the scene (laptop: 512 of 1024 points) halves the FPS and grouping work.
+        points, labels = random_point_subset(batch["pointcloud"].to(torch.float32), batch["point_labels"],
+                                             self.config.scene_points)
+        points = jitter(points, self.config.pointcloud_noise)
+        means, logits = self.forward_gmm(points, labels, batch["hand_kp"].to(torch.float32))
         return high_level_gmm_loss(means, logits, batch[GOAL_HAND_KP].to(torch.float32), self.config.sigmas,
                                    self.config.uniform_weight)
 
@@ -54,7 +56,9 @@ class SubgoalPolicy(nn.Module):
     def predict(self, pointcloud: Tensor, point_labels: Tensor, hand_kp: Tensor, mode: bool = False,
                 generator: torch.Generator | None = None) -> Tensor:
         """(B, K, 3) sub-goal: a sampled anchor's mean (default) or the most likely anchor's (``mode``)."""
-        means, logits = self.forward_gmm(pointcloud.to(torch.float32), point_labels, hand_kp.to(torch.float32))
+        points, labels = random_point_subset(pointcloud.to(torch.float32), point_labels, self.config.scene_points,
+                                             generator)
+        means, logits = self.forward_gmm(points, labels, hand_kp.to(torch.float32))
         if mode:
             return mode_subgoal(means, logits)
         return sample_subgoal(means, logits, generator=generator)

@@ -10,6 +10,7 @@ from learning.modules.act3d_encoder import Act3DEncoderConfig
 from learning.modules.diffusion import GoalDiffusionConfig
 
 PRESETS = ("laptop", "paper")
+LAPTOP_SCENE_POINTS = 256
 
 
 @dataclass
@@ -21,6 +22,8 @@ class GoalDiffusionPolicyConfig:
     use_point_labels: feed the one-hot [is_object, is_hand] point labels as per-point features.
     pointcloud_noise: std of Gaussian jitter added to training point clouds, m (augmentation).
     zero_goal: feed an all-zero goal (the DP3 baseline: same network, no sub-goal).
+    scene_points: scene points the encoder sees per window, a random subset of the cloud (0: all of it;
+        None: the preset's choice — laptop 256, paper 0).
     network: the diffusion network (built from the preset when None).
     """
 
@@ -30,11 +33,14 @@ class GoalDiffusionPolicyConfig:
     use_point_labels: bool = True
     pointcloud_noise: float = 0.002
     zero_goal: bool = False
+    scene_points: int | None = None
     network: GoalDiffusionConfig | None = None
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; presets: {', '.join(PRESETS)}")
+        if self.scene_points is None:
+            self.scene_points = LAPTOP_SCENE_POINTS if self.preset == "laptop" else 0
         if self.network is None:
             factory = GoalDiffusionConfig.laptop if self.preset == "laptop" else GoalDiffusionConfig.paper
             self.network = factory(action_dim=self.action_dim, num_keypoints=self.num_keypoints,

@@ -13,11 +13,16 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
+from learning.data.augment import jitter, random_point_subset
 from learning.data.keys import ACTION, GOAL_HAND_KP, OBS, STATE_DIM
 from learning.data.normalizer import MinMaxNormalizer
 from learning.data.windows import state_vector
 from learning.modules.diffusion import GoalConditionedDiffusion
 from learning.policies.goal_diffusion.config import GoalDiffusionPolicyConfig
+
+# Smallest state span the normaliser divides by (rad, rad/s, m): a 5 mrad drift of a joint the demos held still
+# moves its input by 0.1, not by 100.
+STATE_MIN_SPAN = 0.1
 
 
 class GoalDiffusionPolicy(nn.Module):
@@ -28,7 +33,7 @@ class GoalDiffusionPolicy(nn.Module):
         self.config = config
         self.net = GoalConditionedDiffusion(config.network)
         self.action_norm = MinMaxNormalizer(config.action_dim)
-        self.state_norm = MinMaxNormalizer(STATE_DIM)
+        self.state_norm = MinMaxNormalizer(STATE_DIM, eps=STATE_MIN_SPAN)
 
     @torch.no_grad()
     def fit_normalizers(self, data: TensorDictBase) -> None:
@@ -37,11 +42,16 @@ class GoalDiffusionPolicy(nn.Module):
         self.action_norm.fit(data[ACTION][real].to(torch.float32))
         self.state_norm.fit(state_vector(data[real]))
 
-    def _inputs(self, obs: TensorDictBase, goal: Tensor, train: bool) -> dict[str, Tensor]:
+    def _inputs(self, obs: TensorDictBase, goal: Tensor, train: bool,
+                generator: torch.Generator | None = None) -> dict[str, Tensor]:
         points = obs["pointcloud"].to(torch.float32)
-        if train and self.config.pointcloud_noise > 0:
-            points = points + self.config.pointcloud_noise * torch.randn_like(points)
-        features = obs["point_labels"].to(torch.float32) if self.config.use_point_labels else None
+        labels = obs["point_labels"].to(torch.float32)
+        # The encoder's cost is linear in the scene points and dominates training: the laptop preset encodes a
+        # fresh random subset per window (a quarter of the cost, and an augmentation in training).
+        points, labels = random_point_subset(points, labels, self.config.scene_points, generator)
+        if train:
+            points = jitter(points, self.config.pointcloud_noise)
+        features = labels if self.config.use_point_labels else None
         return {
             "pointcloud": points,
             "hand_kp": obs["hand_kp"].to(torch.float32),
@@ -57,7 +67,8 @@ class GoalDiffusionPolicy(nn.Module):
     def predict_chunk(self, obs: TensorDictBase, goal_hand_kp: Tensor,
                       generator: torch.Generator | None = None) -> Tensor:
         """(B, n_action, Da) actions to execute, in physical units."""
-        chunk = self.net.sample_actions(**self._inputs(obs, goal_hand_kp, train=False), generator=generator)
+        inputs = self._inputs(obs, goal_hand_kp, train=False, generator=generator)
+        chunk = self.net.sample_actions(**inputs, generator=generator)
         return self.action_norm.unnormalize(chunk[:, self.net.action_slice])
 
 
