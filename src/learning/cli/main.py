@@ -53,7 +53,7 @@ def build_parser() -> Parser:
     parser = Parser(prog="dexcraft", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
 
-    quick = sub.add_parser("quickstart", help="run the main job on embedded defaults (~6 min on 2 cores)",
+    quick = sub.add_parser("quickstart", help="run the main job on embedded defaults (~4 min on 2 cores)",
                            description="The whole pipeline for one task on embedded defaults: robots, 5 expert "
                                        "demos, MimicGen, laptop training of both levels, evaluation, report.md. "
                                        "Rerunning continues an interrupted quickstart.")
