@@ -6,11 +6,10 @@ import dataclasses
 from typing import Any
 
 from dexcraft_pb.benchmarks import machine_info
+from dexcraft_pb.keys import N_POINTS
 from learning.modules.pointnet2 import bench_high_level
 from learning.policies.dense_gmm import SubgoalPolicyConfig
 from learning.policies.goal_diffusion import GoalDiffusionPolicyConfig
-
-FULL_CLOUD = 1024  # points per observed cloud (the data contract)
 
 
 def bench_policy(preset: str = "laptop", repeats: int = 10) -> dict[str, Any]:
@@ -22,8 +21,8 @@ def bench_policy(preset: str = "laptop", repeats: int = 10) -> dict[str, Any]:
     # The backbone benchmark feeds 2 one-hot channels; the policy's third (keypoint) channel costs nothing.
     # Both levels see the preset's scene-point subset, as the policies do (0: the whole 1024-point cloud).
     high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=1,
-                            repeats=repeats, num_scene=high_cfg.scene_points or FULL_CLOUD)
-    low = bench_low_level(low_cfg.network, threads=1, repeats=repeats, num_points=low_cfg.scene_points or FULL_CLOUD)
+                            repeats=repeats, num_scene=high_cfg.scene_points or N_POINTS)
+    low = bench_low_level(low_cfg.network, threads=1, repeats=repeats, num_points=low_cfg.scene_points or N_POINTS)
     n_action = low_cfg.network.n_action_steps
     chunk = high["ms_per_forward"] + low["chunk_ms"]
     return {"config": preset, "high_ms": round(high["ms_per_forward"], 2), "low_ms": round(low["chunk_ms"], 2),
@@ -39,10 +38,10 @@ def bench_train(preset: str = "laptop", batch_size: int = 32, repeats: int = 5, 
     low_cfg = GoalDiffusionPolicyConfig(preset=preset)
     high_cfg = SubgoalPolicyConfig(preset=preset)
     low = bench_low_level(low_cfg.network, threads=threads, repeats=2, train_batch_size=batch_size,
-                          train_repeats=repeats, num_points=low_cfg.scene_points or FULL_CLOUD)
+                          train_repeats=repeats, num_points=low_cfg.scene_points or N_POINTS)
     high_batch = max(batch_size // 2, 1)
     high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=threads,
-                            repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or FULL_CLOUD)
+                            repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or N_POINTS)
     return {"config": preset, "batch_size": batch_size, "samples_per_s": round(low["train_samples_per_s"], 1),
             "low_samples_per_s": round(low["train_samples_per_s"], 1),
             "high_samples_per_s": round(high[f"train_samples_per_s_b{high_batch}"], 1), "high_batch_size": high_batch,

@@ -17,9 +17,7 @@ def random_point_subset(points: Tensor, labels: Tensor, keep: int,
     if not keep or keep >= N:
         return points, labels
     order = torch.rand(B, N, generator=generator).argsort(dim=1)[:, :keep]
-    index = order.view(B, *([1] * (points.dim() - 3)), keep, 1)
-    middle = points.shape[1:-2]
-    index = index.expand(B, *middle, keep, 1)
+    index = order.view(B, *([1] * (points.dim() - 3)), keep, 1).expand(*points.shape[:-2], keep, 1)
     return (points.gather(-2, index.expand(*index.shape[:-1], points.shape[-1])),
             labels.gather(-2, index.expand(*index.shape[:-1], labels.shape[-1])))
 
