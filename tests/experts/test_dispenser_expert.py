@@ -7,7 +7,8 @@ import pytest
 from dexcraft_pb.experts import expert_for
 from dexcraft_pb.experts.dispenser import DispenserExpert
 from dexcraft_pb.experts.runner import run_expert
-from tests.experts.test_spray_bottle_expert import run_checked_episode
+
+from .episode import run_checked_episode
 
 
 def test_expert_is_registered():
@@ -16,7 +17,7 @@ def test_expert_is_registered():
 
 def test_one_episode_grasps_by_contact_only():
     result = run_checked_episode("dispenser", seed=0)
-    assert result["grasp_stage"]
+    assert result["grasped"]
     assert result["max_fingers"] >= 2
     assert result["info"]["fail_reason"] == ""
 

@@ -9,28 +9,13 @@ import pytest
 from dexcraft_pb.experts import expert_for
 from dexcraft_pb.experts.lighter import CHAINS, LighterExpert, hand_targets, tip_frame
 from dexcraft_pb.experts.runner import run_expert
-from dexcraft_pb.registration import make
 from dexcraft_pb.robots.xarm6_leap import XArm6Leap
+
+from .episode import run_checked_episode
 
 TIP_LINKS = {"index": "fingertip", "middle": "fingertip_2", "ring": "fingertip_3", "thumb": "thumb_fingertip"}
 
 
-def run_checked_episode(task: str, seed: int) -> dict[str, object]:
-    """One expert episode that checks at every step that no constraint exists and the action is in bounds."""
-    with make(task) as env:
-        expert = expert_for(task)(env)
-        obs, info = env.reset(seed=seed)
-        expert.reset()
-        max_fingers, grasped = 0, False
-        while True:
-            action = expert.act(obs, info)
-            assert np.all(np.abs(action) <= env.robot.bounds + 1e-9)
-            obs, _, terminated, truncated, info = env.step(action)
-            assert env.client.getNumConstraints() == 0  # held by contact and friction only
-            max_fingers = max(max_fingers, info["n_fingers_in_contact"])
-            grasped |= info["stage"] >= 1
-            if terminated or truncated:
-                return {"grasped": grasped, "max_fingers": max_fingers, "info": info}
 
 
 def test_expert_is_registered() -> None:

@@ -10,7 +10,8 @@ from dexcraft_pb.experts import expert_for
 from dexcraft_pb.experts.pen import GRASP_ANGLES_DEG, PenExpert, grasp_in_tool
 from dexcraft_pb.experts.runner import run_expert
 from dexcraft_pb.registration import make
-from tests.experts.test_lighter_expert import run_checked_episode
+
+from .episode import run_checked_episode
 
 
 def test_expert_is_registered() -> None:

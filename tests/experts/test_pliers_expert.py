@@ -11,8 +11,9 @@ from pybullet_utils.bullet_client import BulletClient
 from dexcraft_pb.experts import expert_for
 from dexcraft_pb.experts.pliers import PINCH_DEPTH, PINCH_Y, PRESHAPE, THUMB_PAD_FACE_X, PliersExpert
 from dexcraft_pb.experts.runner import run_expert
-from dexcraft_pb.registration import make
 from dexcraft_pb.robots.xarm6_leap import XArm6Leap
+
+from .episode import run_checked_episode
 
 # Pad capsules of the generated LEAP hand (robots/leap_model.py): link, centre in the link frame, radius; the pad
 # faces the link's -x axis.
@@ -28,26 +29,6 @@ def _private_urdf_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[No
         yield
 
 
-def run_checked_episode(task: str, seed: int) -> dict[str, object]:
-    """One expert episode; asserts at every step that nothing is constrained and actions stay in bounds."""
-    with make(task) as env:
-        expert = expert_for(task)(env)
-        obs, info = env.reset(seed=seed)
-        expert.reset()
-        max_fingers, grasped, joint_at_first_align = 0, False, None
-        while True:
-            action = expert.act(obs, info)
-            assert np.all(np.abs(action) <= env.robot.bounds + 1e-9)
-            obs, _, terminated, truncated, info = env.step(action)
-            assert env.client.getNumConstraints() == 0  # held by contact and friction only
-            max_fingers = max(max_fingers, info["n_fingers_in_contact"])
-            grasped |= info["stage"] >= 1
-            if info["align"] and joint_at_first_align is None:
-                joint_at_first_align = info["joint_position"]
-            if terminated or truncated:
-                break
-        return {"grasped": grasped, "max_fingers": max_fingers, "info": info,
-                "joint_at_first_align": joint_at_first_align, "threshold": env.spec.threshold}
 
 
 def test_expert_is_registered() -> None:

@@ -9,28 +9,9 @@ import pytest
 from dexcraft_pb.experts import expert_for
 from dexcraft_pb.experts.runner import run_expert
 from dexcraft_pb.experts.spray_bottle import TIP_LINKS, SprayBottleExpert, finger_model, hand_targets
-from dexcraft_pb.registration import make
 from dexcraft_pb.robots.xarm6_leap import XArm6Leap
 
-
-def run_checked_episode(task: str, seed: int) -> dict[str, object]:
-    """One expert episode that checks, at every step, that no constraint exists and actions stay in bounds."""
-    with make(task) as env:
-        expert = expert_for(task)(env)
-        obs, info = env.reset(seed=seed)
-        expert.reset()
-        max_fingers, grasp_stage, steps = 0, False, 0
-        while True:
-            action = expert.act(obs, info)
-            assert np.all(np.abs(action) <= env.robot.bounds + 1e-9)
-            obs, _, terminated, truncated, info = env.step(action)
-            steps += 1
-            assert env.client.getNumConstraints() == 0  # the tool is held by contact and friction only
-            max_fingers = max(max_fingers, info["n_fingers_in_contact"])
-            grasp_stage |= info["stage"] >= 1
-            if terminated or truncated:
-                break
-        return {"grasp_stage": grasp_stage, "max_fingers": max_fingers, "info": info, "steps": steps}
+from .episode import run_checked_episode
 
 
 def test_expert_is_registered():
@@ -39,7 +20,7 @@ def test_expert_is_registered():
 
 def test_one_episode_grasps_by_contact_only():
     result = run_checked_episode("spray_bottle", seed=0)
-    assert result["grasp_stage"]
+    assert result["grasped"]
     assert result["max_fingers"] >= 2
     assert result["info"]["fail_reason"] == ""
 

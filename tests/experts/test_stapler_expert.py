@@ -14,7 +14,8 @@ from dexcraft_pb.experts.stapler import OPEN, StaplerExpert, grasp_in_tool
 from dexcraft_pb.robots.xarm6_leap import XArm6Leap
 from dexcraft_pb.tools.registry import resolve_spec
 
-from .test_pliers_expert import INDEX_PAD, PAD_RADIUS, THUMB_PAD, run_checked_episode
+from .episode import run_checked_episode
+from .test_pliers_expert import INDEX_PAD, PAD_RADIUS, THUMB_PAD
 
 
 @pytest.fixture(autouse=True)
