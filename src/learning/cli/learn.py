@@ -49,7 +49,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
             raise DexcraftError(f"{run}: no trained {level} level (expected {run / level}/checkpoints/last.pt)")
     factory = HierarchicalFactory(str(run), args.task, subgoal_filter=args.subgoal_filter,
                                   oracle_demos=args.oracle, seed=args.seed, subgoal_mode=args.subgoal == "mode")
-    out = Path(args.out) if args.out else run / f"eval_{args.task}"
+    # an oracle run gets its own default folder, so it never overwrites the policy's own evaluation
+    out = Path(args.out) if args.out else run / f"eval_{args.task}{'_oracle' if args.oracle else ''}"
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
                     meta={"run": str(run), "subgoal_filter": args.subgoal_filter, "subgoal": args.subgoal,

@@ -158,7 +158,7 @@ def build_parser() -> Parser:
                                "(default: %(default)s)")
     evaluate.add_argument("--oracle", help="demo folder: use its ground-truth sub-goals (same seeds)")
     evaluate.add_argument("--videos", type=int, default=2, help="GIFs of the first episodes (default: 2)")
-    evaluate.add_argument("--out", help="output folder (default: RUN/eval_TASK)")
+    evaluate.add_argument("--out", help="output folder (default: RUN/eval_TASK, RUN/eval_TASK_oracle with --oracle)")
     evaluate.add_argument("--max-steps", type=_positive, help="episode length (default: the task's)")
     _json_flag(evaluate)
     evaluate.set_defaults(func=learn.cmd_eval)

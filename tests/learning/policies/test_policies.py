@@ -106,6 +106,12 @@ def test_train_and_eval_cli_end_to_end(demos, tmp_path):
     assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "1", "--max-steps", "8",
                  "--subgoal", "mode", "--videos", "0", "--out", str(tmp_path / "mode")]) == 0
     assert json.loads((tmp_path / "mode" / "eval_info.json").read_text())["subgoal"] == "mode"
+    # ground-truth sub-goals of the demos recorded from the same seeds, in a folder of their own
+    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "2", "--max-steps", "8",
+                 "--seed", "0", "--oracle", str(demos), "--videos", "0"]) == 0
+    oracle = json.loads((run / "eval_lighter_oracle" / "eval_info.json").read_text())
+    assert oracle["oracle"] == str(demos) and oracle["seeds"] == [0, 1]
+    assert json.loads((run / "eval_lighter" / "eval_info.json").read_text()) == info
 
 
 def test_kalman_smooths_and_restarts_on_a_stage_change():
