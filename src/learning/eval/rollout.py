@@ -44,6 +44,8 @@ def run_policy_episode(env: Any, policy: Any, seed: int, frames: list[np.ndarray
     policy.reset()
     reached = {"grasp": False, "align": False, "trigger": False}
     rewards = []
+    # the closest the grasped tool came to the goal pose: how far an align failure missed by
+    closest = {"position": np.inf, "rotation_deg": np.inf}
     if frames is not None:
         frames.append(env.render())
     while True:
@@ -53,6 +55,9 @@ def run_policy_episode(env: Any, policy: Any, seed: int, frames: list[np.ndarray
         reached["grasp"] |= info["grasp"]
         reached["align"] |= info["grasp"] and info["align"]
         reached["trigger"] |= info["success"]
+        if info["grasp"]:
+            closest["position"] = min(closest["position"], float(info["position_error"]))
+            closest["rotation_deg"] = min(closest["rotation_deg"], float(info["rotation_error_deg"]))
         if frames is not None and len(rewards) % 2 == 0:
             frames.append(env.render())
         if terminated or truncated:
@@ -63,7 +68,14 @@ def run_policy_episode(env: Any, policy: Any, seed: int, frames: list[np.ndarray
         "none": "no_grasp", "grasp": "not_aligned", "align": "not_triggered"}[furthest])
     return {"seed": seed, "success": bool(info["success"]), "furthest_stage": furthest, "stages": reached,
             "length": len(rewards), "fail_reason": reason, "sum_reward": float(np.sum(rewards)),
-            "max_reward": float(np.max(rewards))}
+            "max_reward": float(np.max(rewards)),
+            "closest_position_error": closest["position"] if reached["grasp"] else None,
+            "closest_rotation_error_deg": closest["rotation_deg"] if reached["grasp"] else None}
+
+
+def _median(values: Any) -> float | None:
+    kept = [v for v in values if v is not None]
+    return float(np.median(kept)) if kept else None
 
 
 def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, workers: int = 1,
@@ -105,6 +117,9 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
             "avg_sum_reward": float(np.mean([r["sum_reward"] for r in results])),
             "avg_max_reward": float(np.mean([r["max_reward"] for r in results])),
             "mean_length": float(np.mean([r["length"] for r in results])),
+            # medians over the episodes that grasped (None when none did)
+            "median_closest_position_error": _median(r["closest_position_error"] for r in results),
+            "median_closest_rotation_error_deg": _median(r["closest_rotation_error_deg"] for r in results),
             "eval_s": round(elapsed, 2),
             "eval_ep_s": round(elapsed / n, 3),
         },

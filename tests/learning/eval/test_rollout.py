@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from learning.eval.rollout import ZeroPolicy, evaluate, wilson_interval
+from learning.eval.rollout import ExpertPolicy, ZeroPolicy, evaluate, wilson_interval
 
 
 def test_wilson_interval_known_values():
@@ -25,6 +25,21 @@ def test_eval_info_layout_and_worker_independence(tmp_path):
     assert set(saved["aggregated"]["stage_rates"]) == {"grasp", "align", "trigger"}
     assert len(saved["aggregated"]["ci95"]) == 2 and len(saved["per_episode"]) == 3
     assert saved["per_episode"][0]["seed"] == 5 and saved["per_episode"][0]["fail_reason"] == "no_grasp"
+    assert saved["per_episode"][0]["closest_position_error"] is None  # never grasped: no miss distance
+    assert saved["aggregated"]["median_closest_position_error"] is None
     assert len(saved["video_paths"]) == 1 and (tmp_path / "a" / "videos" / "eval_episode_5.gif").is_file()
     strip = lambda info: [{k: v for k, v in r.items() if k != "video"} for r in info["per_episode"]]  # noqa: E731
     assert strip(one) == strip(two)  # the number of workers does not change the result
+
+
+def test_closest_approach_of_a_successful_episode_is_inside_the_align_tolerance():
+    from dexcraft_pb.registration import make
+
+    info = evaluate("dispenser", ExpertPolicy, episodes=1, seed=0, n_videos=0)
+    episode = info["per_episode"][0]
+    assert episode["success"]
+    with make("dispenser") as env:
+        tolerance = env.thresholds
+    assert 0.0 <= episode["closest_position_error"] <= tolerance.position
+    assert 0.0 <= episode["closest_rotation_error_deg"] <= tolerance.rotation_deg
+    assert info["aggregated"]["median_closest_position_error"] == episode["closest_position_error"]
