@@ -8,8 +8,9 @@ from pathlib import Path
 
 from dexcraft_pb.errors import DexcraftError
 
-# The laptop training budget per level (about 15 CPU-minutes each on one core for a 100-demo set).
-DEFAULT_STEPS = {"low": 3000, "high": 2500}
+# The laptop training budget per level, one core and a 100-demo set: low about 30 min (~320 samples/s), high about
+# 42 min (~51 samples/s). Spray bottle, 100 episodes: 2% success at 3000 / 2500 steps, 11% at 9000 / 8000.
+DEFAULT_STEPS = {"low": 9000, "high": 8000}
 DEFAULT_BATCH = {"low": 64, "high": 16}
 
 
