@@ -16,8 +16,6 @@ from .episode import run_checked_episode
 TIP_LINKS = {"index": "fingertip", "middle": "fingertip_2", "ring": "fingertip_3", "thumb": "thumb_fingertip"}
 
 
-
-
 def test_expert_is_registered() -> None:
     assert expert_for("lighter") is LighterExpert
 

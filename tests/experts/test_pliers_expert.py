@@ -29,8 +29,6 @@ def _private_urdf_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[No
         yield
 
 
-
-
 def test_expert_is_registered() -> None:
     assert expert_for("pliers") is PliersExpert
 
