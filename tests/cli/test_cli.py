@@ -37,6 +37,10 @@ def test_quickstart_fast_runs_the_whole_pipeline(tmp_path):
 @pytest.mark.parametrize("argv", [["quickstart", "--task", "teapot"], ["bench", "robot", "--batch", "x"],
                                   ["expert", "--task", "teapot"], ["expert", "--task", "pen", "--episodes", "0"],
                                   ["view", "--task", "pen"],
+                                  ["train", "low", "--task", "pen", "--demos", "d", "--out", "o",
+                                   "--goal-noise", "nan"],
+                                  ["train", "low", "--task", "pen", "--demos", "d", "--out", "o",
+                                   "--goal-rotation-noise", "-1"],
                                   ["nonsense"], ["robots"]])
 def test_bad_input_is_one_line_and_exit_2(argv):
     proc = run_cli(*argv)

@@ -24,7 +24,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         summary = train_low_level(args.task, args.demos, args.out, preset=args.config,
                                   steps=args.steps or DEFAULT_STEPS["low"],
                                   batch_size=args.batch_size or DEFAULT_BATCH["low"], seed=args.seed,
-                                  progress=not args.json)
+                                  progress=not args.json, goal_noise=args.goal_noise,
+                                  goal_rotation_noise_deg=args.goal_rotation_noise)
     else:
         from learning.train.high_level import train_high_level
 

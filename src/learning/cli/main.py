@@ -45,6 +45,13 @@ def _positive(value: str) -> int:
     return number
 
 
+def _non_negative(value: str) -> float:
+    number = float(value)
+    if not number >= 0:  # also rejects NaN
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {value}")
+    return number
+
+
 def _json_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
@@ -141,6 +148,10 @@ def build_parser() -> Parser:
                        help=f"optimizer steps (default: {DEFAULT_STEPS['low']} low / {DEFAULT_STEPS['high']} high)")
     train.add_argument("--batch-size", type=_positive,
                        help=f"default {DEFAULT_BATCH['low']} (low) / {DEFAULT_BATCH['high']} (high)")
+    train.add_argument("--goal-noise", type=_non_negative, default=0.0, metavar="M",
+                       help="low level: std of a random shift of the training sub-goal, m (default: 0)")
+    train.add_argument("--goal-rotation-noise", type=_non_negative, default=0.0, metavar="DEG",
+                       help="low level: std of a random rotation of the training sub-goal, deg (default: 0)")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
     _json_flag(train)

@@ -28,10 +28,12 @@ def open_demos(path: str | Path, task: str | None) -> DemoDataset:
 
 def train_low_level(task: str, demos: str | Path, out: str | Path, preset: str = "laptop", steps: int = 2000,
                     batch_size: int = 32, seed: int = 0, progress: bool = True,
-                    stop_after: int | None = None) -> dict[str, Any]:
+                    stop_after: int | None = None, goal_noise: float = 0.0,
+                    goal_rotation_noise_deg: float = 0.0) -> dict[str, Any]:
     dataset = open_demos(demos, task)
     seed_everything(seed)
-    policy_config = GoalDiffusionPolicyConfig(preset=preset)
+    policy_config = GoalDiffusionPolicyConfig(preset=preset, goal_noise=goal_noise,
+                                              goal_rotation_noise_deg=goal_rotation_noise_deg)
     net = policy_config.network
     windows = DemoWindows(dataset, n_obs=net.n_obs_steps, horizon=net.horizon, batch_size=batch_size)
     policy = GoalDiffusionPolicy(policy_config)
@@ -39,11 +41,23 @@ def train_low_level(task: str, demos: str | Path, out: str | Path, preset: str =
     config = TrainConfig(steps=steps, lr=net.lr, betas=net.betas, weight_decay=net.weight_decay,
                          warmup_steps=min(net.warmup_steps, steps // 10), ema_max_decay=net.ema_max_decay,
                          checkpoint_every=max(steps // 10, 1), seed=seed)
+    _refuse_another_policy_config(out, policy_config)
     meta = {"name": f"train low {task}", "kind": "low", "task": task, "demos": str(demos),
             "num_demos": len(dataset), "policy_config": policy_config.to_dict(), "batch_size": batch_size}
     summary = train(policy, windows.sample, config, out, run_meta=meta, progress=progress, stop_after=stop_after)
     summary["samples_per_s"] = round(summary["steps_per_s"] * batch_size, 1)
     return summary
+
+
+def _refuse_another_policy_config(out: str | Path, policy_config: GoalDiffusionPolicyConfig) -> None:
+    """Resuming must not change the policy (``--goal-noise`` and the like); runs saved before a field existed
+    compare with that field's default."""
+    checkpoint = Path(out) / "checkpoints" / "last.pt"
+    if not checkpoint.exists():
+        return
+    saved = json.loads(load_checkpoint(checkpoint)["meta"]).get("policy_config")
+    if saved is not None and GoalDiffusionPolicyConfig.from_dict(saved).to_dict() != policy_config.to_dict():
+        raise DexcraftError(f"{out}: holds a run with another policy config; use a new --out")
 
 
 def load_low_level(run: str | Path, task: str | None = None, use_ema: bool = True) -> GoalDiffusionPolicy:

@@ -91,3 +91,25 @@ def test_random_point_subset_keeps_one_subset_per_window():
     torch.testing.assert_close(again, sub)  # same generator, same subset
     assert random_point_subset(points, labels, 0)[0] is points and random_point_subset(points, labels, 99)[0] is points
     assert jitter(points, 0.0) is points and not torch.equal(jitter(points, 0.01), points)
+
+
+def test_goal_perturbation_is_a_rigid_motion_of_the_requested_size():
+    from learning.data.augment import perturb_keypoints
+
+    keypoints = 0.05 * torch.randn(2000, 16, 3)
+    assert perturb_keypoints(keypoints, 0.0, 0.0) is keypoints
+    moved = perturb_keypoints(keypoints, 0.03, 10.0, torch.Generator().manual_seed(0))
+    # rigid: the hand's shape is kept, only its pose changes
+    torch.testing.assert_close(torch.cdist(moved, moved), torch.cdist(keypoints, keypoints), atol=1e-5, rtol=0)
+    shift = moved.mean(1) - keypoints.mean(1)
+    assert abs(shift.std().item() - 0.03) < 0.002 and abs(shift.mean().item()) < 0.002
+    turned = perturb_keypoints(keypoints, 0.0, 10.0, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(turned.mean(1), keypoints.mean(1), atol=1e-6, rtol=0)  # about the centroid
+    centred, turned_centred = keypoints - keypoints.mean(1, keepdim=True), turned - turned.mean(1, keepdim=True)
+    # the best-fit rotation angle of each set: Gaussian angles of std 10 deg have an RMS of 10 deg
+    u, _, vt = torch.linalg.svd(centred.transpose(1, 2) @ turned_centred)
+    rotation = u @ vt
+    angle = torch.rad2deg(torch.arccos(((rotation.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)))
+    assert abs(angle.pow(2).mean().sqrt().item() - 10.0) < 1.0
+    again = perturb_keypoints(keypoints, 0.03, 10.0, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(again, moved)  # same generator, same perturbation

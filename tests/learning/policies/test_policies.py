@@ -41,6 +41,8 @@ def test_low_level_trains_loads_and_predicts(demos, tmp_path):
     assert chunk.shape == (2, 4, 22) and torch.equal(chunk, again)
     with pytest.raises(DexcraftError, match="trained on 'lighter'"):
         load_low_level(tmp_path / "run", task="pen")
+    with pytest.raises(DexcraftError, match="another policy config"):  # resuming keeps the policy's config
+        train_low_level("lighter", demos, tmp_path / "run", steps=30, batch_size=4, progress=False, goal_noise=0.03)
 
 
 def test_bad_demo_folders(demos, tmp_path):

@@ -22,6 +22,8 @@ class GoalDiffusionPolicyConfig:
     use_point_labels: feed the one-hot [is_object, is_hand] point labels as per-point features.
     pointcloud_noise: std of Gaussian jitter added to training point clouds, m (augmentation).
     zero_goal: feed an all-zero goal (the DP3 baseline: same network, no sub-goal).
+    goal_noise, goal_rotation_noise_deg: std of a random rigid motion of the training sub-goal (m, degrees), so
+        the low level sees sub-goals that miss the demo's by as much as a learned high level's do.
     scene_points: scene points the encoder sees per window, a random subset of the cloud (0: all of it;
         None: the preset's choice — laptop 256, paper 0).
     network: the diffusion network (built from the preset when None).
@@ -33,6 +35,8 @@ class GoalDiffusionPolicyConfig:
     use_point_labels: bool = True
     pointcloud_noise: float = 0.002
     zero_goal: bool = False
+    goal_noise: float = 0.0
+    goal_rotation_noise_deg: float = 0.0
     scene_points: int | None = None
     network: GoalDiffusionConfig | None = None
 

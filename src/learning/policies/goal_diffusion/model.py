@@ -13,7 +13,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
-from learning.data.augment import jitter, random_point_subset
+from learning.data.augment import jitter, perturb_keypoints, random_point_subset
 from learning.data.keys import ACTION, GOAL_HAND_KP, OBS, STATE_DIM
 from learning.data.normalizer import MinMaxNormalizer
 from learning.data.windows import state_vector
@@ -51,6 +51,8 @@ class GoalDiffusionPolicy(nn.Module):
         points, labels = random_point_subset(points, labels, self.config.scene_points, generator)
         if train:
             points = jitter(points, self.config.pointcloud_noise)
+            goal = perturb_keypoints(goal.to(torch.float32), self.config.goal_noise,
+                                     self.config.goal_rotation_noise_deg)
         features = labels if self.config.use_point_labels else None
         return {
             "pointcloud": points,
