@@ -25,7 +25,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                                   steps=args.steps or DEFAULT_STEPS["low"],
                                   batch_size=args.batch_size or DEFAULT_BATCH["low"], seed=args.seed,
                                   progress=not args.json, goal_noise=args.goal_noise,
-                                  goal_rotation_noise_deg=args.goal_rotation_noise)
+                                  goal_rotation_noise_deg=args.goal_rotation_noise,
+                                  goal_noise_min_stage=args.goal_noise_stage)
     else:
         from learning.train.high_level import train_high_level
 

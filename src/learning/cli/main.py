@@ -152,6 +152,9 @@ def build_parser() -> Parser:
                        help="low level: std of a random shift of the training sub-goal, m (default: 0)")
     train.add_argument("--goal-rotation-noise", type=_non_negative, default=0.0, metavar="DEG",
                        help="low level: std of a random rotation of the training sub-goal, deg (default: 0)")
+    train.add_argument("--goal-noise-stage", type=int, choices=(0, 1, 2), default=0,
+                       help="low level: perturb only sub-goals of this stage and later (0 grasp, 1 align, "
+                            "2 trigger; default: %(default)s)")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
     _json_flag(train)

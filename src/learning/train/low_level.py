@@ -29,11 +29,12 @@ def open_demos(path: str | Path, task: str | None) -> DemoDataset:
 def train_low_level(task: str, demos: str | Path, out: str | Path, preset: str = "laptop", steps: int = 2000,
                     batch_size: int = 32, seed: int = 0, progress: bool = True,
                     stop_after: int | None = None, goal_noise: float = 0.0,
-                    goal_rotation_noise_deg: float = 0.0) -> dict[str, Any]:
+                    goal_rotation_noise_deg: float = 0.0, goal_noise_min_stage: int = 0) -> dict[str, Any]:
     dataset = open_demos(demos, task)
     seed_everything(seed)
     policy_config = GoalDiffusionPolicyConfig(preset=preset, goal_noise=goal_noise,
-                                              goal_rotation_noise_deg=goal_rotation_noise_deg)
+                                              goal_rotation_noise_deg=goal_rotation_noise_deg,
+                                              goal_noise_min_stage=goal_noise_min_stage)
     net = policy_config.network
     windows = DemoWindows(dataset, n_obs=net.n_obs_steps, horizon=net.horizon, batch_size=batch_size)
     policy = GoalDiffusionPolicy(policy_config)

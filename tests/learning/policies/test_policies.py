@@ -45,6 +45,27 @@ def test_low_level_trains_loads_and_predicts(demos, tmp_path):
         train_low_level("lighter", demos, tmp_path / "run", steps=30, batch_size=4, progress=False, goal_noise=0.03)
 
 
+def test_goal_noise_perturbs_only_the_sub_goals_of_the_later_stages(demos):
+    from dexcraft_pb.demos.dataset import DemoDataset
+    from learning.data.windows import DemoWindows
+    from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
+
+    torch.manual_seed(0)
+    policy = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(goal_noise=0.03, goal_rotation_noise_deg=10.0,
+                                                           goal_noise_min_stage=1))
+    windows = DemoWindows(DemoDataset(demos), batch_size=6)
+    policy.fit_normalizers(windows.data)
+    batch = windows.sample()
+    batch["stage"] = torch.tensor([0, 0, 0, 1, 1, 2])
+    seen = {}
+    policy.net.compute_loss = lambda action, **inputs: seen.update(inputs) or torch.zeros(())
+    policy.compute_loss(batch)
+    goal = batch["goal_hand_kp"].to(torch.float32)
+    assert torch.equal(seen["goal_hand_kp"][:3], goal[:3])  # grasp-stage sub-goals are left as recorded
+    moved = (seen["goal_hand_kp"][3:] - goal[3:]).norm(dim=-1).mean(-1)
+    assert (moved > 1e-4).all() and (moved < 0.2).all()
+
+
 def test_bad_demo_folders(demos, tmp_path):
     with pytest.raises(DexcraftError, match="not 'pen'"):
         train_low_level("pen", demos, tmp_path / "x", steps=1, progress=False)

@@ -24,6 +24,7 @@ class GoalDiffusionPolicyConfig:
     zero_goal: feed an all-zero goal (the DP3 baseline: same network, no sub-goal).
     goal_noise, goal_rotation_noise_deg: std of a random rigid motion of the training sub-goal (m, degrees), so
         the low level sees sub-goals that miss the demo's by as much as a learned high level's do.
+    goal_noise_min_stage: perturb only the sub-goals of this task stage and later (0 grasp, 1 align, 2 trigger).
     scene_points: scene points the encoder sees per window, a random subset of the cloud (0: all of it;
         None: the preset's choice — laptop 256, paper 0).
     network: the diffusion network (built from the preset when None).
@@ -37,6 +38,7 @@ class GoalDiffusionPolicyConfig:
     zero_goal: bool = False
     goal_noise: float = 0.0
     goal_rotation_noise_deg: float = 0.0
+    goal_noise_min_stage: int = 0
     scene_points: int | None = None
     network: GoalDiffusionConfig | None = None
 

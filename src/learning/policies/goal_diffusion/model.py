@@ -51,8 +51,6 @@ class GoalDiffusionPolicy(nn.Module):
         points, labels = random_point_subset(points, labels, self.config.scene_points, generator)
         if train:
             points = jitter(points, self.config.pointcloud_noise)
-            goal = perturb_keypoints(goal.to(torch.float32), self.config.goal_noise,
-                                     self.config.goal_rotation_noise_deg)
         features = labels if self.config.use_point_labels else None
         return {
             "pointcloud": points,
@@ -64,7 +62,13 @@ class GoalDiffusionPolicy(nn.Module):
 
     def compute_loss(self, batch: TensorDictBase) -> Tensor:
         action = self.action_norm.normalize(batch[ACTION].to(torch.float32))
-        return self.net.compute_loss(action, **self._inputs(batch[OBS], batch[GOAL_HAND_KP], train=True))
+        goal = batch[GOAL_HAND_KP].to(torch.float32)
+        perturbed = perturb_keypoints(goal, self.config.goal_noise, self.config.goal_rotation_noise_deg)
+        if perturbed is not goal and "stage" in batch:
+            # only the sub-goals of the later stages: those are the ones a learned high level misses
+            later = (batch["stage"] >= self.config.goal_noise_min_stage).view(-1, 1, 1)
+            perturbed = torch.where(later, perturbed, goal)
+        return self.net.compute_loss(action, **self._inputs(batch[OBS], perturbed, train=True))
 
     def predict_chunk(self, obs: TensorDictBase, goal_hand_kp: Tensor,
                       generator: torch.Generator | None = None) -> Tensor:
