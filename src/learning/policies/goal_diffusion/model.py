@@ -63,12 +63,12 @@ class GoalDiffusionPolicy(nn.Module):
     def compute_loss(self, batch: TensorDictBase) -> Tensor:
         action = self.action_norm.normalize(batch[ACTION].to(torch.float32))
         goal = batch[GOAL_HAND_KP].to(torch.float32)
-        perturbed = perturb_keypoints(goal, self.config.goal_noise, self.config.goal_rotation_noise_deg)
-        if perturbed is not goal and "stage" in batch:
+        if self.config.goal_noise > 0 or self.config.goal_rotation_noise_deg > 0:
+            perturbed = perturb_keypoints(goal, self.config.goal_noise, self.config.goal_rotation_noise_deg)
             # only the sub-goals of the later stages: those are the ones a learned high level misses
             later = (batch["stage"] >= self.config.goal_noise_min_stage).view(-1, 1, 1)
-            perturbed = torch.where(later, perturbed, goal)
-        return self.net.compute_loss(action, **self._inputs(batch[OBS], perturbed, train=True))
+            goal = torch.where(later, perturbed, goal)
+        return self.net.compute_loss(action, **self._inputs(batch[OBS], goal, train=True))
 
     def predict_chunk(self, obs: TensorDictBase, goal_hand_kp: Tensor,
                       generator: torch.Generator | None = None) -> Tensor:
