@@ -31,18 +31,22 @@ def bench_policy(preset: str = "laptop", repeats: int = 10) -> dict[str, Any]:
             "low_params": low["params"], "machine": {**machine_info(), "torch_threads": 1}}
 
 
-def bench_train(preset: str = "laptop", batch_size: int = 32, repeats: int = 5, threads: int = 1) -> dict[str, Any]:
-    """Training throughput (samples/s) of the low level and the high level on random inputs."""
+def bench_train(preset: str = "laptop", low_batch_size: int = 64, high_batch_size: int = 16, repeats: int = 5,
+                threads: int = 1) -> dict[str, Any]:
+    """Training throughput (samples/s) of the low level and the high level on random inputs.
+
+    The default batch sizes are those `dexcraft train` uses, so the figures match a real training run.
+    """
     from learning.modules.diffusion import bench_low_level
 
     low_cfg = GoalDiffusionPolicyConfig(preset=preset)
     high_cfg = SubgoalPolicyConfig(preset=preset)
-    low = bench_low_level(low_cfg.network, threads=threads, repeats=2, train_batch_size=batch_size,
+    low = bench_low_level(low_cfg.network, threads=threads, repeats=2, train_batch_size=low_batch_size,
                           train_repeats=repeats, num_points=low_cfg.scene_points or N_POINTS)
-    high_batch = max(batch_size // 2, 1)
+    high_batch = high_batch_size
     high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=threads,
                             repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or N_POINTS)
-    return {"config": preset, "batch_size": batch_size, "samples_per_s": round(low["train_samples_per_s"], 1),
+    return {"config": preset, "batch_size": low_batch_size, "samples_per_s": round(low["train_samples_per_s"], 1),
             "low_samples_per_s": round(low["train_samples_per_s"], 1),
             "high_samples_per_s": round(high[f"train_samples_per_s_b{high_batch}"], 1), "high_batch_size": high_batch,
             "threads": threads, "machine": machine_info()}

@@ -89,3 +89,13 @@ def test_bench_policy_json(capsys):
     assert main(["bench", "policy", "--repeats", "1", "--json"]) == 0
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert figures["chunk_ms"] >= figures["low_ms"] > 0 and figures["high_ms"] > 0
+
+
+def test_bench_train_uses_the_training_batch_sizes(capsys):
+    assert main(["bench", "train", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert (figures["batch_size"], figures["high_batch_size"]) == (64, 16)  # what `dexcraft train` uses
+    assert figures["low_samples_per_s"] > 0 and figures["high_samples_per_s"] > 0
+    assert main(["bench", "train", "--batch-size", "4", "--high-batch-size", "2", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert (figures["batch_size"], figures["high_batch_size"]) == (4, 2)

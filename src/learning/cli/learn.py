@@ -88,10 +88,12 @@ def cmd_bench_policy(args: argparse.Namespace) -> int:
 def cmd_bench_train(args: argparse.Namespace) -> int:
     from learning.bench import bench_train
 
-    figures = bench_train(args.config, batch_size=args.batch_size, threads=args.threads)
+    low_batch = args.batch_size or DEFAULT_BATCH["low"]
+    high_batch = args.high_batch_size or DEFAULT_BATCH["high"]
+    figures = bench_train(args.config, low_batch_size=low_batch, high_batch_size=high_batch, threads=args.threads)
     if args.json:
         print(json.dumps(figures))
     else:
-        print(f"{args.config}: low level {figures['low_samples_per_s']} samples/s (batch {args.batch_size}), "
-              f"high level {figures['high_samples_per_s']} samples/s, {args.threads} thread(s)")
+        print(f"{args.config}: low level {figures['low_samples_per_s']} samples/s (batch {low_batch}), "
+              f"high level {figures['high_samples_per_s']} samples/s (batch {high_batch}), {args.threads} thread(s)")
     return 0

@@ -206,7 +206,10 @@ def build_parser() -> Parser:
     policy.set_defaults(func=learn.cmd_bench_policy)
     train_b = bench.add_parser("train", help="training samples per second of both levels")
     train_b.add_argument("--config", choices=("laptop", "paper"), default="laptop")
-    train_b.add_argument("--batch-size", type=_positive, default=32)
+    train_b.add_argument("--batch-size", type=_positive,
+                         help=f"low-level batch (default: {DEFAULT_BATCH['low']}, as in training)")
+    train_b.add_argument("--high-batch-size", type=_positive,
+                         help=f"high-level batch (default: {DEFAULT_BATCH['high']}, as in training)")
     train_b.add_argument("--threads", type=_positive, default=1)
     _json_flag(train_b)
     train_b.set_defaults(func=learn.cmd_bench_train)
