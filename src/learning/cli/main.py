@@ -52,6 +52,15 @@ def _non_negative(value: str) -> float:
     return number
 
 
+def _scene_points(value: str) -> int:
+    from dexcraft_pb.keys import N_POINTS
+
+    number = int(value)
+    if not 0 <= number <= N_POINTS:
+        raise argparse.ArgumentTypeError(f"must be 0 (the whole cloud) to {N_POINTS}, got {value}")
+    return number
+
+
 def _json_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
@@ -155,6 +164,9 @@ def build_parser() -> Parser:
     train.add_argument("--goal-noise-stage", type=int, choices=(0, 1, 2), default=0,
                        help="low level: perturb only sub-goals of this stage and later (0 grasp, 1 align, "
                             "2 trigger; default: %(default)s)")
+    train.add_argument("--scene-points", type=_scene_points, metavar="N",
+                       help="scene points the policy sees per observation, a random subset of the cloud; 0: all "
+                            "of it (default: the config's, laptop 512 high / 256 low, paper all)")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
     _json_flag(train)

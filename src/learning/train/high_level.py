@@ -13,7 +13,7 @@ from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffe
 from dexcraft_pb.errors import DexcraftError
 from learning.data.keys import GOAL_HAND_KP
 from learning.policies.dense_gmm import SubgoalPolicy, SubgoalPolicyConfig
-from learning.train.low_level import open_demos
+from learning.train.low_level import open_demos, refuse_another_policy_config
 from learning.train.trainer import TrainConfig, load_checkpoint, seed_everything, train
 
 HIGH_KEYS = ("pointcloud", "point_labels", "hand_kp", GOAL_HAND_KP)
@@ -29,12 +29,14 @@ def frame_buffer(frames: TensorDict, batch_size: int) -> TensorDictReplayBuffer:
 
 def train_high_level(task: str, demos: str | Path, out: str | Path, preset: str = "laptop", steps: int = 2000,
                      batch_size: int = 16, seed: int = 0, lr: float = 1e-3, progress: bool = True,
-                     stop_after: int | None = None) -> dict[str, Any]:
+                     stop_after: int | None = None, scene_points: int | None = None) -> dict[str, Any]:
+    """``scene_points``: scene points per frame (None: the preset's; 0: the whole cloud)."""
     dataset = open_demos(demos, task)
     seed_everything(seed)
     frames = torch.cat([td.select(*HIGH_KEYS) for td in dataset], dim=0)
     buffer = frame_buffer(frames, batch_size)
-    policy_config = SubgoalPolicyConfig(preset=preset)
+    policy_config = SubgoalPolicyConfig(preset=preset, scene_points=scene_points)
+    refuse_another_policy_config(out, policy_config)
     policy = SubgoalPolicy(policy_config)
     config = TrainConfig(steps=steps, lr=lr, warmup_steps=min(100, steps // 10), ema_max_decay=0.0,
                          checkpoint_every=max(steps // 10, 1), seed=seed, grad_clip=1.0)

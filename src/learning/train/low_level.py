@@ -29,12 +29,14 @@ def open_demos(path: str | Path, task: str | None) -> DemoDataset:
 def train_low_level(task: str, demos: str | Path, out: str | Path, preset: str = "laptop", steps: int = 2000,
                     batch_size: int = 32, seed: int = 0, progress: bool = True,
                     stop_after: int | None = None, goal_noise: float = 0.0,
-                    goal_rotation_noise_deg: float = 0.0, goal_noise_min_stage: int = 0) -> dict[str, Any]:
+                    goal_rotation_noise_deg: float = 0.0, goal_noise_min_stage: int = 0,
+                    scene_points: int | None = None) -> dict[str, Any]:
+    """``scene_points``: scene points per window (None: the preset's; 0: the whole cloud)."""
     dataset = open_demos(demos, task)
     seed_everything(seed)
     policy_config = GoalDiffusionPolicyConfig(preset=preset, goal_noise=goal_noise,
                                               goal_rotation_noise_deg=goal_rotation_noise_deg,
-                                              goal_noise_min_stage=goal_noise_min_stage)
+                                              goal_noise_min_stage=goal_noise_min_stage, scene_points=scene_points)
     net = policy_config.network
     windows = DemoWindows(dataset, n_obs=net.n_obs_steps, horizon=net.horizon, batch_size=batch_size)
     policy = GoalDiffusionPolicy(policy_config)
@@ -42,7 +44,7 @@ def train_low_level(task: str, demos: str | Path, out: str | Path, preset: str =
     config = TrainConfig(steps=steps, lr=net.lr, betas=net.betas, weight_decay=net.weight_decay,
                          warmup_steps=min(net.warmup_steps, steps // 10), ema_max_decay=net.ema_max_decay,
                          checkpoint_every=max(steps // 10, 1), seed=seed)
-    _refuse_another_policy_config(out, policy_config)
+    refuse_another_policy_config(out, policy_config)
     meta = {"name": f"train low {task}", "kind": "low", "task": task, "demos": str(demos),
             "num_demos": len(dataset), "policy_config": policy_config.to_dict(), "batch_size": batch_size}
     summary = train(policy, windows.sample, config, out, run_meta=meta, progress=progress, stop_after=stop_after)
@@ -50,14 +52,14 @@ def train_low_level(task: str, demos: str | Path, out: str | Path, preset: str =
     return summary
 
 
-def _refuse_another_policy_config(out: str | Path, policy_config: GoalDiffusionPolicyConfig) -> None:
-    """Resuming must not change the policy (``--goal-noise`` and the like); runs saved before a field existed
-    compare with that field's default."""
+def refuse_another_policy_config(out: str | Path, policy_config: Any) -> None:
+    """Resuming must not change the policy (``--goal-noise``, ``--scene-points`` and the like); runs saved before
+    a field existed compare with that field's default. ``policy_config``: either policy's config dataclass."""
     checkpoint = Path(out) / "checkpoints" / "last.pt"
     if not checkpoint.exists():
         return
     saved = json.loads(load_checkpoint(checkpoint)["meta"]).get("policy_config")
-    if saved is not None and GoalDiffusionPolicyConfig.from_dict(saved).to_dict() != policy_config.to_dict():
+    if saved is not None and type(policy_config).from_dict(saved).to_dict() != policy_config.to_dict():
         raise DexcraftError(f"{out}: holds a run with another policy config; use a new --out")
 
 

@@ -103,6 +103,25 @@ def test_high_level_trains_and_predicts(demos, tmp_path):
         load_high_level(_low_run(demos, tmp_path))
 
 
+def test_scene_points_choice_is_saved_and_kept_on_resume(demos, tmp_path):
+    from learning.train.high_level import load_high_level, train_high_level
+
+    train_high_level("lighter", demos, tmp_path / "high", steps=2, batch_size=2, progress=False, scene_points=0)
+    policy = load_high_level(tmp_path / "high")
+    assert policy.config.scene_points == 0  # the whole cloud, not the laptop preset's 512
+    from dexcraft_pb.demos.dataset import DemoDataset
+
+    td = DemoDataset(demos).trajectory(0)[:2]
+    goal = policy.predict(td["pointcloud"], td["point_labels"], td["hand_kp"], generator=torch.Generator())
+    assert goal.shape == (2, 16, 3) and torch.isfinite(goal).all()
+    with pytest.raises(DexcraftError, match="another policy config"):
+        train_high_level("lighter", demos, tmp_path / "high", steps=4, batch_size=2, progress=False)
+    train_low_level("lighter", demos, tmp_path / "low", steps=2, batch_size=2, progress=False, scene_points=128)
+    assert load_low_level(tmp_path / "low").config.scene_points == 128
+    with pytest.raises(DexcraftError, match="another policy config"):
+        train_low_level("lighter", demos, tmp_path / "low", steps=4, batch_size=2, progress=False)
+
+
 def _low_run(demos, tmp_path):
     train_low_level("lighter", demos, tmp_path / "low", steps=2, batch_size=2, progress=False)
     return tmp_path / "low"
