@@ -41,6 +41,10 @@ def test_quickstart_fast_runs_the_whole_pipeline(tmp_path):
                                    "--goal-noise", "nan"],
                                   ["train", "low", "--task", "pen", "--demos", "d", "--out", "o",
                                    "--goal-rotation-noise", "-1"],
+                                  ["train", "high", "--task", "pen", "--demos", "d", "--out", "o",
+                                   "--object-share", "1.5"],
+                                  ["train", "high", "--task", "pen", "--demos", "d", "--out", "o",
+                                   "--scene-points", "-3"],
                                   ["nonsense"], ["robots"]])
 def test_bad_input_is_one_line_and_exit_2(argv):
     proc = run_cli(*argv)

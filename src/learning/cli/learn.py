@@ -26,14 +26,16 @@ def cmd_train(args: argparse.Namespace) -> int:
                                   batch_size=args.batch_size or DEFAULT_BATCH["low"], seed=args.seed,
                                   progress=not args.json, goal_noise=args.goal_noise,
                                   goal_rotation_noise_deg=args.goal_rotation_noise,
-                                  goal_noise_min_stage=args.goal_noise_stage, scene_points=args.scene_points)
+                                  goal_noise_min_stage=args.goal_noise_stage, scene_points=args.scene_points,
+                                  object_share=args.object_share)
     else:
         from learning.train.high_level import train_high_level
 
         summary = train_high_level(args.task, args.demos, args.out, preset=args.config,
                                    steps=args.steps or DEFAULT_STEPS["high"],
                                    batch_size=args.batch_size or DEFAULT_BATCH["high"], seed=args.seed,
-                                   progress=not args.json, scene_points=args.scene_points)
+                                   progress=not args.json, scene_points=args.scene_points,
+                                  object_share=args.object_share)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -61,6 +61,13 @@ def _scene_points(value: str) -> int:
     return number
 
 
+def _share(value: str) -> float:
+    number = float(value)
+    if not 0 <= number <= 1:  # also rejects NaN
+        raise argparse.ArgumentTypeError(f"must be a number from 0 to 1, got {value}")
+    return number
+
+
 def _json_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
@@ -167,6 +174,9 @@ def build_parser() -> Parser:
     train.add_argument("--scene-points", type=_scene_points, metavar="N",
                        help="scene points the policy sees per observation, a random subset of the cloud; 0: all "
                             "of it (default: the config's, laptop 512 high / 256 low, paper all)")
+    train.add_argument("--object-share", type=_share, default=0.0, metavar="F",
+                       help="share of those scene points reserved for object points, so a small tool is not "
+                            "lost among hand points (default: %(default)s, a uniform subset)")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
     _json_flag(train)

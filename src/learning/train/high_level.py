@@ -29,13 +29,15 @@ def frame_buffer(frames: TensorDict, batch_size: int) -> TensorDictReplayBuffer:
 
 def train_high_level(task: str, demos: str | Path, out: str | Path, preset: str = "laptop", steps: int = 2000,
                      batch_size: int = 16, seed: int = 0, lr: float = 1e-3, progress: bool = True,
-                     stop_after: int | None = None, scene_points: int | None = None) -> dict[str, Any]:
-    """``scene_points``: scene points per frame (None: the preset's; 0: the whole cloud)."""
+                     stop_after: int | None = None, scene_points: int | None = None,
+                     object_share: float = 0.0) -> dict[str, Any]:
+    """``scene_points``: scene points per frame (None: the preset's; 0: the whole cloud); ``object_share``: the
+    share of them reserved for object points."""
     dataset = open_demos(demos, task)
     seed_everything(seed)
     frames = torch.cat([td.select(*HIGH_KEYS) for td in dataset], dim=0)
     buffer = frame_buffer(frames, batch_size)
-    policy_config = SubgoalPolicyConfig(preset=preset, scene_points=scene_points)
+    policy_config = SubgoalPolicyConfig(preset=preset, scene_points=scene_points, object_share=object_share)
     refuse_another_policy_config(out, policy_config)
     policy = SubgoalPolicy(policy_config)
     config = TrainConfig(steps=steps, lr=lr, warmup_steps=min(100, steps // 10), ema_max_decay=0.0,

@@ -30,13 +30,15 @@ def train_low_level(task: str, demos: str | Path, out: str | Path, preset: str =
                     batch_size: int = 32, seed: int = 0, progress: bool = True,
                     stop_after: int | None = None, goal_noise: float = 0.0,
                     goal_rotation_noise_deg: float = 0.0, goal_noise_min_stage: int = 0,
-                    scene_points: int | None = None) -> dict[str, Any]:
-    """``scene_points``: scene points per window (None: the preset's; 0: the whole cloud)."""
+                    scene_points: int | None = None, object_share: float = 0.0) -> dict[str, Any]:
+    """``scene_points``: scene points per window (None: the preset's; 0: the whole cloud); ``object_share``:
+    the share of them reserved for object points."""
     dataset = open_demos(demos, task)
     seed_everything(seed)
     policy_config = GoalDiffusionPolicyConfig(preset=preset, goal_noise=goal_noise,
                                               goal_rotation_noise_deg=goal_rotation_noise_deg,
-                                              goal_noise_min_stage=goal_noise_min_stage, scene_points=scene_points)
+                                              goal_noise_min_stage=goal_noise_min_stage, scene_points=scene_points,
+                                              object_share=object_share)
     net = policy_config.network
     windows = DemoWindows(dataset, n_obs=net.n_obs_steps, horizon=net.horizon, batch_size=batch_size)
     policy = GoalDiffusionPolicy(policy_config)

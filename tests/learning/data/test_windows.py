@@ -93,6 +93,29 @@ def test_random_point_subset_keeps_one_subset_per_window():
     assert jitter(points, 0.0) is points and not torch.equal(jitter(points, 0.01), points)
 
 
+@pytest.mark.parametrize("n_object, expected_objects", [(4, 4), (30, 10), (95, 15)])
+def test_object_share_reserves_object_points(n_object, expected_objects):
+    from learning.data.augment import random_point_subset
+
+    # 100-point clouds (two frames of one window) with n_object object points: keep 20, half for objects
+    is_object = torch.zeros(1, 2, 100, dtype=torch.long)
+    is_object[..., :n_object] = 1
+    labels = torch.stack([is_object, 1 - is_object], -1).float()
+    points = torch.randn(1, 2, 100, 3)
+    sub, sub_labels = random_point_subset(points, labels, 20, torch.Generator().manual_seed(0), object_share=0.5)
+    assert sub.shape == (1, 2, 20, 3)
+    # up to 10 reserved object points; 95 objects leave only 5 other points, so objects fill the rest
+    assert sub_labels[..., 0].sum(-1).tolist() == [[expected_objects, expected_objects]]
+    for f in range(2):  # distinct points of the frame's own cloud, labels carried along
+        match = (sub[0, f][:, None] == points[0, f][None]).all(-1)
+        assert (match.sum(1) == 1).all() and len(set(match.float().argmax(1).tolist())) == 20
+        torch.testing.assert_close(sub_labels[0, f], labels[0, f][match.float().argmax(1)])
+    again, _ = random_point_subset(points, labels, 20, torch.Generator().manual_seed(0), object_share=0.5)
+    torch.testing.assert_close(again, sub)
+    other, _ = random_point_subset(points, labels, 20, torch.Generator().manual_seed(1), object_share=0.5)
+    assert not torch.equal(other, sub)  # the reserved points are drawn at random, not the first ones
+
+
 def test_goal_perturbation_is_a_rigid_motion_of_the_requested_size():
     from learning.data.augment import perturb_keypoints
 

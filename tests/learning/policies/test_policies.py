@@ -103,7 +103,7 @@ def test_high_level_trains_and_predicts(demos, tmp_path):
         load_high_level(_low_run(demos, tmp_path))
 
 
-def test_scene_points_choice_is_saved_and_kept_on_resume(demos, tmp_path):
+def test_scene_point_choices_are_saved_and_kept_on_resume(demos, tmp_path):
     from learning.train.high_level import load_high_level, train_high_level
 
     train_high_level("lighter", demos, tmp_path / "high", steps=2, batch_size=2, progress=False, scene_points=0)
@@ -116,8 +116,10 @@ def test_scene_points_choice_is_saved_and_kept_on_resume(demos, tmp_path):
     assert goal.shape == (2, 16, 3) and torch.isfinite(goal).all()
     with pytest.raises(DexcraftError, match="another policy config"):
         train_high_level("lighter", demos, tmp_path / "high", steps=4, batch_size=2, progress=False)
-    train_low_level("lighter", demos, tmp_path / "low", steps=2, batch_size=2, progress=False, scene_points=128)
-    assert load_low_level(tmp_path / "low").config.scene_points == 128
+    train_low_level("lighter", demos, tmp_path / "low", steps=2, batch_size=2, progress=False, scene_points=128,
+                    object_share=0.5)
+    low = load_low_level(tmp_path / "low")
+    assert (low.config.scene_points, low.config.object_share) == (128, 0.5)
     with pytest.raises(DexcraftError, match="another policy config"):
         train_low_level("lighter", demos, tmp_path / "low", steps=4, batch_size=2, progress=False)
 

@@ -25,6 +25,7 @@ class SubgoalPolicyConfig:
     backbone: PointNet++ configuration (built from the preset when None).
     scene_points: scene points fed to the backbone per call, a random subset of the cloud (0: all of it;
         None: the preset's choice — laptop 512, paper 0).
+    object_share: share of that subset reserved for object points (`random_point_subset`; 0: uniform).
     """
 
     preset: str = "laptop"
@@ -34,6 +35,7 @@ class SubgoalPolicyConfig:
     pointcloud_noise: float = 0.002
     backbone: PointNet2Config | None = None
     scene_points: int | None = None
+    object_share: float = 0.0
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:

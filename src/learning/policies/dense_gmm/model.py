@@ -46,7 +46,7 @@ class SubgoalPolicy(nn.Module):
     def compute_loss(self, batch: TensorDictBase) -> Tensor:
         # A random subset of the scene (laptop: 512 of 1024 points) halves the FPS and grouping work.
         points, labels = random_point_subset(batch["pointcloud"].to(torch.float32), batch["point_labels"],
-                                             self.config.scene_points)
+                                             self.config.scene_points, object_share=self.config.object_share)
         points = jitter(points, self.config.pointcloud_noise)
         means, logits = self.forward_gmm(points, labels, batch["hand_kp"].to(torch.float32))
         return high_level_gmm_loss(means, logits, batch[GOAL_HAND_KP].to(torch.float32), self.config.sigmas,
@@ -57,7 +57,7 @@ class SubgoalPolicy(nn.Module):
                 generator: torch.Generator | None = None) -> Tensor:
         """(B, K, 3) sub-goal: a sampled anchor's mean (default) or the most likely anchor's (``mode``)."""
         points, labels = random_point_subset(pointcloud.to(torch.float32), point_labels, self.config.scene_points,
-                                             generator)
+                                             generator, object_share=self.config.object_share)
         means, logits = self.forward_gmm(points, labels, hand_kp.to(torch.float32))
         if mode:
             return mode_subgoal(means, logits)

@@ -27,6 +27,7 @@ class GoalDiffusionPolicyConfig:
     goal_noise_min_stage: perturb only the sub-goals of this task stage and later (0 grasp, 1 align, 2 trigger).
     scene_points: scene points the encoder sees per window, a random subset of the cloud (0: all of it;
         None: the preset's choice — laptop 256, paper 0).
+    object_share: share of that subset reserved for object points (`random_point_subset`; 0: uniform).
     network: the diffusion network (built from the preset when None).
     """
 
@@ -40,6 +41,7 @@ class GoalDiffusionPolicyConfig:
     goal_rotation_noise_deg: float = 0.0
     goal_noise_min_stage: int = 0
     scene_points: int | None = None
+    object_share: float = 0.0
     network: GoalDiffusionConfig | None = None
 
     def __post_init__(self) -> None:

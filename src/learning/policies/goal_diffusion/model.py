@@ -48,7 +48,8 @@ class GoalDiffusionPolicy(nn.Module):
         labels = obs["point_labels"].to(torch.float32)
         # The encoder's cost is linear in the scene points and dominates training: the laptop preset encodes a
         # fresh random subset per window (a quarter of the cost, and an augmentation in training).
-        points, labels = random_point_subset(points, labels, self.config.scene_points, generator)
+        points, labels = random_point_subset(points, labels, self.config.scene_points, generator,
+                                             object_share=self.config.object_share)
         if train:
             points = jitter(points, self.config.pointcloud_noise)
         features = labels if self.config.use_point_labels else None
