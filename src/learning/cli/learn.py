@@ -8,9 +8,10 @@ from pathlib import Path
 
 from dexcraft_pb.errors import DexcraftError
 
-# The laptop training budget per level, one core and a 100-demo set: low about 30 min (~320 samples/s), high about
-# 42 min (~51 samples/s). Spray bottle, 100 episodes: 2% success at 3000 / 2500 steps, 11% at 9000 / 8000.
-DEFAULT_STEPS = {"low": 9000, "high": 8000}
+# The laptop training budget per level, one core and a 100-demo set: low about 60 min (~315 samples/s), high about
+# 44 min (~49 samples/s). Pliers, 100 episodes: 4% success at 3000 / 2500 steps, 22% at 9000 / 8000 and 30% at
+# 18000 / 8000, where the low level's training loss was still falling.
+DEFAULT_STEPS = {"low": 18000, "high": 8000}
 DEFAULT_BATCH = {"low": 64, "high": 16}
 
 
@@ -35,7 +36,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                                    steps=args.steps or DEFAULT_STEPS["high"],
                                    batch_size=args.batch_size or DEFAULT_BATCH["high"], seed=args.seed,
                                    progress=not args.json, scene_points=args.scene_points,
-                                  object_share=args.object_share)
+                                   object_share=args.object_share)
     if args.json:
         print(json.dumps(summary))
     else:
