@@ -15,6 +15,8 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import os
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -96,7 +98,8 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
     if workers == 1:
         parts = [_run_chunk(jobs[0], video_seeds)]
     else:
-        with mp.get_context("spawn").Pool(workers) as pool:
+        with mp.get_context("spawn").Pool(workers, initializer=exit_with_parent,
+                                          initargs=(os.getpid(),)) as pool:
             parts = pool.starmap(_run_chunk, [(job, video_seeds) for job in jobs])
     elapsed = time.perf_counter() - start
     results = sorted((r for part in parts for r in part), key=lambda r: r["seed"])
@@ -128,6 +131,20 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
     if out_dir is not None:
         write_atomic(Path(out_dir) / "eval_info.json", json.dumps(info, indent=2) + "\n")
     return info
+
+
+def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Pool initializer: end this worker as soon as ``parent_pid`` is gone.
+
+    A killed evaluator cannot terminate its pool, and its orphaned workers would otherwise run their episodes to
+    the end and then fail on the closed result pipe.
+    """
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
 
 
 def _run_chunk(job: tuple[str, PolicyFactory, list[int], str | None, dict[str, Any]],

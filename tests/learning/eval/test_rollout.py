@@ -43,3 +43,45 @@ def test_closest_approach_of_a_successful_episode_is_inside_the_align_tolerance(
     assert 0.0 <= episode["closest_position_error"] <= tolerance.position
     assert 0.0 <= episode["closest_rotation_error_deg"] <= tolerance.rotation_deg
     assert info["aggregated"]["median_closest_position_error"] == episode["closest_position_error"]
+
+
+def _state(pid: int) -> str | None:
+    """The process state letter, or None when the process is gone (a zombie counts as gone)."""
+    from pathlib import Path
+
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return None if fields[0] in "ZX" else fields[0]
+
+
+@pytest.mark.skipif(not __import__("os").path.isdir("/proc"), reason="reads /proc")
+def test_pool_workers_end_when_the_evaluator_is_killed():
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import multiprocessing as mp, os, sys, time\n"
+        "from learning.eval.rollout import exit_with_parent\n"
+        "if __name__ == '__main__':\n"
+        "    pool = mp.get_context('spawn').Pool(2, initializer=exit_with_parent, initargs=(os.getpid(), 0.1))\n"
+        "    pool.map_async(time.sleep, [60, 60])\n"
+        "    time.sleep(2)\n"
+        "    print(' '.join(str(p.pid) for p in pool._pool), flush=True)\n"
+        "    time.sleep(60)\n")
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        workers = [int(p) for p in parent.stdout.readline().split()]
+        assert len(workers) == 2 and all(_state(p) for p in workers)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait()
+        deadline = time.monotonic() + 10
+        while any(_state(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_state(p) for p in workers)
+    finally:
+        parent.kill()
