@@ -1,6 +1,12 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -47,25 +53,17 @@ def test_closest_approach_of_a_successful_episode_is_inside_the_align_tolerance(
 
 def _state(pid: int) -> str | None:
     """The process state letter, or None when the process is gone (a zombie counts as gone)."""
-    from pathlib import Path
-
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except (FileNotFoundError, ProcessLookupError):
+    except FileNotFoundError:
         return None
     return None if fields[0] in "ZX" else fields[0]
 
 
-@pytest.mark.skipif(not __import__("os").path.isdir("/proc"), reason="reads /proc")
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
 def test_pool_workers_end_when_the_evaluator_is_killed():
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
     script = (
-        "import multiprocessing as mp, os, sys, time\n"
+        "import multiprocessing as mp, os, time\n"
         "from learning.eval.rollout import exit_with_parent\n"
         "if __name__ == '__main__':\n"
         "    pool = mp.get_context('spawn').Pool(2, initializer=exit_with_parent, initargs=(os.getpid(), 0.1))\n"
