@@ -53,14 +53,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for level in ("low",) + (() if args.oracle else ("high",)):
         if not (run / level / "checkpoints" / "last.pt").is_file():
             raise DexcraftError(f"{run}: no trained {level} level (expected {run / level}/checkpoints/last.pt)")
+    if args.execute_steps is not None:
+        from learning.train.low_level import load_low_level
+
+        n_action = load_low_level(run / "low", task=args.task).config.network.n_action_steps
+        if args.execute_steps > n_action:
+            raise DexcraftError(f"--execute-steps {args.execute_steps}: the low level executes at most "
+                                f"n_action = {n_action} actions per chunk")
     factory = HierarchicalFactory(str(run), args.task, subgoal_filter=args.subgoal_filter,
-                                  oracle_demos=args.oracle, seed=args.seed, subgoal_mode=args.subgoal == "mode")
+                                  oracle_demos=args.oracle, seed=args.seed, subgoal_mode=args.subgoal == "mode",
+                                  execute_steps=args.execute_steps)
     # an oracle run gets its own default folder, so it never overwrites the policy's own evaluation
     out = Path(args.out) if args.out else run / f"eval_{args.task}{'_oracle' if args.oracle else ''}"
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
                     meta={"run": str(run), "subgoal_filter": args.subgoal_filter, "subgoal": args.subgoal,
-                          "oracle": args.oracle})
+                          "oracle": args.oracle, "execute_steps": args.execute_steps})
     agg = info["aggregated"]
     if args.json:
         print(json.dumps({"task": args.task, "eval_info": str(out / "eval_info.json"), **agg}))

@@ -193,6 +193,9 @@ def build_parser() -> Parser:
                           help="sub-goal from a sampled GMM anchor (the paper) or the most likely one "
                                "(default: %(default)s)")
     evaluate.add_argument("--oracle", help="demo folder: use its ground-truth sub-goals (same seeds)")
+    evaluate.add_argument("--execute-steps", type=_positive, metavar="K",
+                          help="actions executed per chunk before the next sub-goal and chunk, 1..n_action "
+                               "(default: the low level's n_action, 4)")
     evaluate.add_argument("--videos", type=int, default=2, help="GIFs of the first episodes (default: 2)")
     evaluate.add_argument("--out", help="output folder (default: RUN/eval_TASK, RUN/eval_TASK_oracle with --oracle)")
     evaluate.add_argument("--max-steps", type=_positive, help="episode length (default: the task's)")

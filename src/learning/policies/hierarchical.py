@@ -9,6 +9,8 @@ Options:
   A new sub-goal far from the filtered one (mean keypoint distance above ``stage_gate``) means the task has
   moved to its next stage, and the filter restarts there instead of averaging across stages.
 - ``subgoal_mode``: the most likely anchor's sub-goal instead of a sampled anchor's (the paper samples).
+- ``execute_steps``: execute only the first ``k < n_action`` actions of each chunk before predicting the next
+  sub-goal and chunk (tighter closed loop, ``n_action / k`` times the policy calls).
 - ``oracle``: ground-truth sub-goals of a demonstration (its stage-end keypoints) instead of the high level;
   the next one is used once the hand is within ``oracle_threshold`` of the current one, or once the task's
   stage has moved past it.
@@ -72,11 +74,16 @@ class HierarchicalPolicy:
 
     def __init__(self, low: GoalDiffusionPolicy, high: SubgoalPolicy | None = None,
                  subgoal_filter: str | None = None, oracle: np.ndarray | None = None,
-                 oracle_threshold: float = 0.01, seed: int = 0, subgoal_mode: bool = False) -> None:
+                 oracle_threshold: float = 0.01, seed: int = 0, subgoal_mode: bool = False,
+                 execute_steps: int | None = None) -> None:
         if high is None and oracle is None:
             raise ValueError("a hierarchical policy needs a high level or oracle sub-goals")
         self.low, self.high = low, high
         self.n_obs = low.config.network.n_obs_steps
+        n_action = low.config.network.n_action_steps
+        if execute_steps is not None and not 1 <= execute_steps <= n_action:
+            raise ValueError(f"execute_steps must be in 1..{n_action} (the low level's n_action), got {execute_steps}")
+        self.execute_steps = execute_steps or n_action
         self.filter = SubgoalKalman(3 * low.config.num_keypoints) if subgoal_filter == "kalman" else None
         self.oracle = oracle
         self.oracle_threshold = oracle_threshold
@@ -118,7 +125,7 @@ class HierarchicalPolicy:
                                  for key in WINDOW_KEYS}, batch_size=[1])
             goal = torch.as_tensor(self.subgoal, dtype=torch.float32)[None]
             chunk = self.low.predict_chunk(window, goal, generator=self.generator)[0].numpy()
-            self.queue = list(chunk.astype(np.float64))
+            self.queue = list(chunk[:self.execute_steps].astype(np.float64))
         return self.queue.pop(0)
 
 
@@ -126,9 +133,10 @@ class HierarchicalFactory:
     """Picklable policy factory for ``learning.eval.rollout.evaluate``: loads the run in each worker."""
 
     def __init__(self, run: str, task: str, subgoal_filter: str | None = None, oracle_demos: str | None = None,
-                 seed: int = 0, subgoal_mode: bool = False) -> None:
+                 seed: int = 0, subgoal_mode: bool = False, execute_steps: int | None = None) -> None:
         self.run, self.task, self.subgoal_filter = run, task, subgoal_filter
         self.oracle_demos, self.seed, self.subgoal_mode = oracle_demos, seed, subgoal_mode
+        self.execute_steps = execute_steps
 
     def __call__(self, env: Any) -> Any:
         from pathlib import Path
@@ -139,20 +147,20 @@ class HierarchicalFactory:
         torch.set_num_threads(1)
         low = load_low_level(Path(self.run) / "low", task=self.task)
         if self.oracle_demos is not None:
-            return OraclePolicy(low, self.oracle_demos, env)
+            return OraclePolicy(low, self.oracle_demos, env, execute_steps=self.execute_steps)
         high = load_high_level(Path(self.run) / "high", task=self.task)
         return HierarchicalPolicy(low, high, subgoal_filter=self.subgoal_filter, seed=self.seed,
-                                  subgoal_mode=self.subgoal_mode)
+                                  subgoal_mode=self.subgoal_mode, execute_steps=self.execute_steps)
 
 
 class OraclePolicy:
     """The hierarchical policy fed the ground-truth sub-goals of the demo recorded from the same seed."""
 
-    def __init__(self, low: GoalDiffusionPolicy, demos: str, env: Any) -> None:
+    def __init__(self, low: GoalDiffusionPolicy, demos: str, env: Any, execute_steps: int | None = None) -> None:
         from dexcraft_pb.demos.dataset import DemoDataset
         from dexcraft_pb.demos.subgoals import stage_end_frames
 
-        self.low, self.env = low, env
+        self.low, self.env, self.execute_steps = low, env, execute_steps
         dataset = DemoDataset(demos)
         self.by_seed = {}
         for index, seed in enumerate(dataset.meta["seeds"]):
@@ -167,7 +175,7 @@ class OraclePolicy:
             from dexcraft_pb.errors import DexcraftError
 
             raise DexcraftError(f"oracle mode needs a demo recorded from seed {seed}; evaluate on the demo seeds")
-        self.inner = HierarchicalPolicy(self.low, oracle=self.by_seed[seed])
+        self.inner = HierarchicalPolicy(self.low, oracle=self.by_seed[seed], execute_steps=self.execute_steps)
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
         assert self.inner is not None

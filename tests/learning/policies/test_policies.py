@@ -150,6 +150,13 @@ def test_train_and_eval_cli_end_to_end(demos, tmp_path):
     assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "1", "--max-steps", "8",
                  "--subgoal", "mode", "--videos", "0", "--out", str(tmp_path / "mode")]) == 0
     assert json.loads((tmp_path / "mode" / "eval_info.json").read_text())["subgoal"] == "mode"
+    # replanning after 2 of the 4 actions of each chunk; more than n_action is refused
+    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "1", "--max-steps", "8",
+                 "--execute-steps", "2", "--videos", "0", "--out", str(tmp_path / "exec2")]) == 0
+    assert json.loads((tmp_path / "exec2" / "eval_info.json").read_text())["execute_steps"] == 2
+    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "1",
+                 "--execute-steps", "5", "--out", str(tmp_path / "exec5")]) == 2
+    assert not (tmp_path / "exec5").exists()
     # ground-truth sub-goals of the demos recorded from the same seeds, in a folder of their own
     assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "2", "--max-steps", "8",
                  "--seed", "0", "--oracle", str(demos), "--videos", "0"]) == 0
@@ -184,3 +191,26 @@ def test_oracle_sub_goals_follow_the_hand_and_the_task_stage():
     assert policy._subgoal(far, {"stage": 1})[0, 0] == 2.0  # never back
     policy.reset()
     assert policy._subgoal(far, None)[0, 0] == 0.0
+
+
+def test_execute_steps_replans_after_k_actions_of_each_chunk():
+    from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
+    from learning.policies.hierarchical import HierarchicalPolicy
+
+    low = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(preset="laptop"))
+    calls = []
+
+    def chunk(window, goal, generator=None):  # action i of call c is c + i / 10
+        calls.append(len(calls))
+        return torch.tensor([[[len(calls) - 1 + i / 10] * 22 for i in range(4)]])
+
+    low.predict_chunk = chunk
+    obs = {key: np.zeros(shape) for key, shape in (("pointcloud", (8, 3)), ("point_labels", (8, 2)),
+           ("hand_kp", (16, 3)), ("qpos", (22,)), ("qvel", (22,)), ("prev_target", (22,)), ("eef_pose", (7,)))}
+    oracle = np.full((1, 16, 3), 1.0)
+    for k, expected in ((None, [0.0, 0.1, 0.2, 0.3, 1.0, 1.1]), (2, [0.0, 0.1, 1.0, 1.1, 2.0, 2.1])):
+        calls.clear()
+        policy = HierarchicalPolicy(low, oracle=oracle, execute_steps=k)
+        np.testing.assert_allclose([policy.act(obs, {"stage": 0})[0] for _ in range(6)], expected, atol=1e-6)
+    with pytest.raises(ValueError, match="execute_steps"):
+        HierarchicalPolicy(low, oracle=oracle, execute_steps=5)
