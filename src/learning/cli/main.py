@@ -177,7 +177,7 @@ def build_parser() -> Parser:
     train.add_argument("--object-share", type=_share, default=0.0, metavar="F",
                        help="share of those scene points reserved for object points, so a small tool is not "
                             "lost among hand points (default: %(default)s, a uniform subset)")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--seed", type=int, default=0, help="seed of weights, batches and noise (default: %(default)s)")
     train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
     _json_flag(train)
     train.set_defaults(func=learn.cmd_train)
