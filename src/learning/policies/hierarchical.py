@@ -9,7 +9,7 @@ Options:
   A new sub-goal far from the filtered one (mean keypoint distance above ``stage_gate``) means the task has
   moved to its next stage, and the filter restarts there instead of averaging across stages.
 - ``subgoal_mode``: the most likely anchor's sub-goal instead of a sampled anchor's (the paper samples).
-- ``execute_steps``: execute only the first ``k < n_action`` actions of each chunk before predicting the next
+- ``execute_steps``: execute only the first ``k <= n_action`` actions of each chunk before predicting the next
   sub-goal and chunk (tighter closed loop, ``n_action / k`` times the policy calls).
 - ``oracle``: ground-truth sub-goals of a demonstration (its stage-end keypoints) instead of the high level;
   the next one is used once the hand is within ``oracle_threshold`` of the current one, or once the task's
