@@ -20,7 +20,7 @@ def inspect_dataset(root: str | Path) -> dict[str, Any]:
         successes.append(bool(td["success"][-1]))
         for s in durations:
             durations[s].append(int((stage == s).sum()))
-        frames.append(stage_end_frames(stage))
+        frames.append(stage_end_frames(stage, td["tool_pose"].numpy(), td["goal_pose"].numpy()))
     meta = ds.meta
     attempted = meta.get("attempted_seeds")
     summary = {
@@ -38,6 +38,7 @@ def inspect_dataset(root: str | Path) -> dict[str, Any]:
         "mean_stage_steps": {name: float(np.mean(durations[s])) if lengths else 0.0
                              for s, name in enumerate(("grasp", "align", "trigger"))},
         "subgoal_frames": frames[:10],
+        "subgoal_rule": meta.get("subgoals", "first-aligned (relabel with `dexcraft demos relabel`)"),
         "bytes_on_disk": ds.bytes_on_disk(),
         "bytes_per_trajectory": ds.bytes_on_disk() // max(len(ds), 1),
     }

@@ -4,13 +4,24 @@ A trajectory's ``stage`` (per step: 0 grasp, 1 align, 2 trigger; monotone) split
 segments. The sub-goal frame of a segment is its last frame — the first frame of the next stage, or the
 trajectory's last frame for the final segment — and ``goal_hand_kp[t]`` is the hand keypoints at the sub-goal
 frame of the segment that step t belongs to.
+
+The task's own stage counts the tool aligned as soon as it enters the success tolerance (4 cm, 30°), so cut
+there the aligning segment would end with the tool still 4-5 cm short of the goal, and a policy that reaches
+that sub-goal stops at the edge of the tolerance. The paper's aligning stage ends where the tool is at its goal
+pose and actuation takes over, so when the tool and goal poses are known (every stored demo has them) the
+aligning segment runs on to the frame where the tool comes closest to its goal pose (``subgoal_stages``).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
+from dexcraft_pb.tasks.base import SuccessThresholds
 
 N_STAGES = 3
+TOLERANCE = SuccessThresholds()  # the tasks' success tolerance: the unit of the pose error
+ALIGN, TRIGGER = 1, 2
 
 
 def subgoal_frames(stage: np.ndarray) -> np.ndarray:
@@ -29,14 +40,48 @@ def subgoal_frames(stage: np.ndarray) -> np.ndarray:
     return np.array([ends[int(s)] for s in stage], dtype=np.int64)
 
 
-def stage_end_frames(stage: np.ndarray) -> list[int]:
+def pose_error_score(tool_pose: np.ndarray, goal_pose: np.ndarray,
+                     thresholds: SuccessThresholds = TOLERANCE) -> np.ndarray:
+    """(T, 7) tool and goal poses (xyz + quaternion xyzw) -> (T,) position and rotation error, each in units of
+    the task's success tolerance, summed (1 + 1 on the edge of the tolerance, 0 on the goal)."""
+    tool_pose, goal_pose = np.asarray(tool_pose, np.float64), np.asarray(goal_pose, np.float64)
+    if tool_pose.ndim != 2 or tool_pose.shape[1] != 7 or goal_pose.shape != tool_pose.shape:
+        raise ValueError(f"tool and goal poses must both be (T, 7), got {tool_pose.shape} and {goal_pose.shape}")
+    position = np.linalg.norm(tool_pose[:, :3] - goal_pose[:, :3], axis=1)
+    rotation = np.degrees((Rotation.from_quat(tool_pose[:, 3:]) * Rotation.from_quat(goal_pose[:, 3:]).inv())
+                          .magnitude())
+    return position / thresholds.position + rotation / thresholds.rotation_deg
+
+
+def subgoal_stages(stage: np.ndarray, tool_pose: np.ndarray, goal_pose: np.ndarray) -> np.ndarray:
+    """The stages the sub-goals are cut from: the task's ``stage`` with the aligning segment extended from the
+    frame the tool entered the tolerance to the frame, at or after it, where the tool is closest to its goal."""
+    stage = np.asarray(stage)
+    out = stage.copy()
+    aligned = np.nonzero(stage >= TRIGGER)[0]
+    if len(aligned) == 0:
+        return out
+    score = pose_error_score(tool_pose, goal_pose)
+    closest = int(aligned[np.argmin(score[aligned])])
+    out[aligned[aligned < closest]] = ALIGN
+    return out
+
+
+def stage_end_frames(stage: np.ndarray, tool_pose: np.ndarray | None = None,
+                     goal_pose: np.ndarray | None = None) -> list[int]:
     """Sorted distinct sub-goal frames of a trajectory (one per stage it visits)."""
+    if tool_pose is not None and goal_pose is not None:
+        stage = subgoal_stages(stage, tool_pose, goal_pose)
     return sorted(set(subgoal_frames(stage).tolist()))
 
 
-def subgoal_labels(hand_kp: np.ndarray, stage: np.ndarray) -> np.ndarray:
-    """(T, K, 3) keypoints + (T,) stages -> (T, K, 3) goal keypoints ``goal_hand_kp``."""
+def subgoal_labels(hand_kp: np.ndarray, stage: np.ndarray, tool_pose: np.ndarray | None = None,
+                   goal_pose: np.ndarray | None = None) -> np.ndarray:
+    """(T, K, 3) keypoints + (T,) stages -> (T, K, 3) goal keypoints ``goal_hand_kp``; with the (T, 7) tool and
+    goal poses the aligning segment ends where the tool is closest to its goal (``subgoal_stages``)."""
     hand_kp = np.asarray(hand_kp)
     if hand_kp.ndim != 3 or hand_kp.shape[0] != len(stage):
         raise ValueError(f"hand_kp must be (T, K, 3) with T = len(stage) = {len(stage)}, got {hand_kp.shape}")
+    if tool_pose is not None and goal_pose is not None:
+        stage = subgoal_stages(stage, tool_pose, goal_pose)
     return hand_kp[subgoal_frames(stage)]

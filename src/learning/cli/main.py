@@ -150,6 +150,14 @@ def build_parser() -> Parser:
     inspect.add_argument("path", help="dataset folder")
     _json_flag(inspect)
     inspect.set_defaults(func=sim.cmd_demos_inspect)
+    relabel = demos.add_parser("relabel", help="recompute a dataset's sub-goal labels (goal_hand_kp) in place",
+                               description="Recompute every trajectory's goal_hand_kp with the current sub-goal "
+                                           "rule (the aligning stage ends where the tool is closest to its goal "
+                                           "pose), from the stored keypoints, stages and tool and goal poses. "
+                                           "Each file is replaced atomically; rerunning finishes a killed run.")
+    relabel.add_argument("path", help="dataset folder")
+    _json_flag(relabel)
+    relabel.set_defaults(func=sim.cmd_demos_relabel)
 
     train = sub.add_parser("train", help="train the high or low level on a demo dataset (resumable)",
                            description="Train one level of the hierarchical policy; rerunning the same command "

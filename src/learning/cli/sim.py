@@ -185,6 +185,17 @@ def cmd_demos_reobserve(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demos_relabel(args: argparse.Namespace) -> int:
+    from dexcraft_pb.demos.dataset import SUBGOAL_RULE, relabel_subgoals
+
+    changed = relabel_subgoals(args.path)
+    if args.json:
+        print_json_last({"path": str(args.path), "changed_trajectories": changed, "subgoals": SUBGOAL_RULE})
+    else:
+        print(f"{args.path}: sub-goal labels ({SUBGOAL_RULE}) rewritten in {changed} trajectories")
+    return 0
+
+
 def cmd_demos_inspect(args: argparse.Namespace) -> int:
     from dexcraft_pb.demos.inspect import inspect_dataset
 

@@ -165,7 +165,7 @@ class OraclePolicy:
         self.by_seed = {}
         for index, seed in enumerate(dataset.meta["seeds"]):
             td = dataset.trajectory(index)
-            frames = stage_end_frames(td["stage"].numpy())
+            frames = stage_end_frames(td["stage"].numpy(), td["tool_pose"].numpy(), td["goal_pose"].numpy())
             self.by_seed[int(seed)] = td["hand_kp"].numpy()[frames]
         self.inner: HierarchicalPolicy | None = None
 

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
-from dexcraft_pb.demos.dataset import DemoDataset
+from dexcraft_pb.demos.dataset import SUBGOAL_RULE, DemoDataset
 from dexcraft_pb.errors import DexcraftError
 from learning.data.windows import DemoWindows
 from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
@@ -23,6 +24,9 @@ def open_demos(path: str | Path, task: str | None) -> DemoDataset:
         raise DexcraftError(f"{path}: holds {dataset.meta.get('task')!r} demos, not {task!r}")
     if len(dataset) == 0:
         raise DexcraftError(f"{path}: the dataset holds no trajectories")
+    if dataset.meta.get("subgoals") != SUBGOAL_RULE:
+        print(f"dexcraft: warning: {path}: sub-goals cut where the tool first entered the goal tolerance, not "
+              f"where it came closest; `dexcraft demos relabel {path}` recomputes them", file=sys.stderr)
     return dataset
 
 
