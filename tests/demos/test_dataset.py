@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dexcraft_pb.demos.collect import record_episode, replay
-from dexcraft_pb.demos.dataset import SUBGOAL_RULE, DatasetError, DemoDataset, DemoWriter, relabel_subgoals
+from dexcraft_pb.demos.dataset import DatasetError, DemoDataset, DemoWriter, relabel_subgoals
 from dexcraft_pb.demos.subgoals import stage_end_frames, subgoal_frames, subgoal_labels, subgoal_stages
 from dexcraft_pb.registration import make
 
@@ -32,14 +32,19 @@ def test_aligning_subgoal_runs_on_to_the_closest_approach():
     goal = np.tile([0.0, 0, 0, 0, 0, 0, 1], (8, 1))
     np.testing.assert_array_equal(subgoal_stages(stage, tool, goal), [0, 0, 1, 1, 1, 1, 2, 2])
     kp = np.arange(8, dtype=float)[:, None, None] * np.ones((8, 16, 3))
-    labels = subgoal_labels(kp, stage, tool, goal)
+    labels = subgoal_labels(kp, stage, "closest-approach", tool, goal)
     assert labels[0, 0, 0] == 2 and labels[2, 0, 0] == 6 and labels[5, 0, 0] == 6 and labels[6, 0, 0] == 7
-    assert stage_end_frames(stage, tool, goal) == [2, 6, 7]
+    assert stage_end_frames(stage, "closest-approach", tool, goal) == [2, 6, 7]
+    assert stage_end_frames(stage, "first-aligned", tool, goal) == stage_end_frames(stage) == [2, 4, 7]
     # Rotation counts in units of its tolerance (30°): frame 6 turned 20° off is farther than frame 5.
     tool[6, 3:] = [0.0, 0.0, np.sin(np.radians(10)), np.cos(np.radians(10))]
-    assert stage_end_frames(stage, tool, goal) == [2, 7]  # now the last frame is the closest: one segment
+    assert stage_end_frames(stage, "closest-approach", tool, goal) == [2, 7]  # the last frame is the closest
     tool[7, 0] = 0.03
-    assert stage_end_frames(stage, tool, goal) == [2, 5, 7]
+    assert stage_end_frames(stage, "closest-approach", tool, goal) == [2, 5, 7]
+    with pytest.raises(ValueError, match="needs the tool and goal poses"):
+        subgoal_labels(kp, stage, "closest-approach")
+    with pytest.raises(ValueError, match="unknown sub-goal rule"):
+        subgoal_labels(kp, stage, "middle")
     # Never aligned: the task's stages stand.
     np.testing.assert_array_equal(subgoal_stages(np.minimum(stage, 1), tool, goal), np.minimum(stage, 1))
     with pytest.raises(ValueError, match=r"\(T, 7\)"):
@@ -94,18 +99,19 @@ def test_relabel_rewrites_stale_labels_in_place(tmp_path):
     from learning.cli.main import main
 
     root = _write(tmp_path, n=2, steps=6, obs_mode="state")
-    assert DemoDataset(root).meta["subgoals"] == SUBGOAL_RULE
+    assert DemoDataset(root).meta["subgoals"] == "first-aligned"
     fresh = DemoDataset(root).trajectory(1)["goal_hand_kp"].numpy()
     label_file = root / "traj_000001" / "goal_hand_kp.memmap"
     label_file.write_bytes(bytes(label_file.stat().st_size))  # stale labels: all zeros
-    meta = json.loads((root / "meta.json").read_text())
-    del meta["subgoals"]
-    (root / "meta.json").write_text(json.dumps(meta))
     assert relabel_subgoals(root) == 1
     np.testing.assert_array_equal(DemoDataset(root).trajectory(1)["goal_hand_kp"].numpy(), fresh)
-    assert DemoDataset(root).meta["subgoals"] == SUBGOAL_RULE and not list(root.rglob(".tmp-*"))
-    assert main(["demos", "relabel", str(root), "--json"]) == 0  # nothing left to change
-    assert relabel_subgoals(root) == 0
+    assert not list(root.rglob(".tmp-*"))
+    # Random episodes never align, so the closest-approach rule gives the same labels; the rule is recorded.
+    assert main(["demos", "relabel", str(root), "--rule", "closest-approach", "--json"]) == 0
+    assert DemoDataset(root).meta["subgoals"] == "closest-approach"
+    assert relabel_subgoals(root, "first-aligned") == 0
+    with pytest.raises(DatasetError, match="unknown sub-goal rule"):
+        relabel_subgoals(root, "middle")
 
 
 def test_truncated_and_foreign_folders_fail_clearly(tmp_path):

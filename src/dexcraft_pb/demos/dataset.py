@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from dexcraft_pb.demos.subgoals import subgoal_labels
+from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.keys import GOAL_HAND_KP
 from dexcraft_pb.sim.urdf import write_atomic
@@ -38,8 +38,6 @@ FORMAT = "dexcraft-demos"
 VERSION = 1
 TRAJ_PREFIX = "traj_"
 TMP_PREFIX = ".tmp-"
-# How goal_hand_kp was cut (recorded in meta.json): the aligning segment ends where the tool is closest to its goal.
-SUBGOAL_RULE = "closest-approach"
 
 # Keys every trajectory has, besides the observation keys of its obs mode.
 STEP_KEYS = ("action", "stage", "grasp", "align", "trigger", "success", "tool_pose", "goal_pose",
@@ -78,8 +76,7 @@ class Trajectory:
         if not self.steps:
             raise ValueError("an empty trajectory cannot be stored")
         data = {key: np.stack([row[key] for row in self.steps]) for key in self.steps[0]}
-        data["goal_hand_kp"] = subgoal_labels(data["hand_kp"], data["stage"], data["tool_pose"],
-                                              data["goal_pose"]).astype(np.float32)
+        data["goal_hand_kp"] = subgoal_labels(data["hand_kp"], data["stage"]).astype(np.float32)
         length = len(self.steps)
         data["episode"] = np.full(length, episode, dtype=np.int64)
         data["step"] = np.arange(length, dtype=np.int64)
@@ -118,7 +115,7 @@ class DemoWriter:
                     raise DatasetError(f"{self.root}: holds {key}={existing.get(key)!r}, not {meta[key]!r}")
             self.meta = {**existing, **meta}
         else:
-            self.meta = {"format": FORMAT, "version": VERSION, "subgoals": SUBGOAL_RULE, **meta}
+            self.meta = {"format": FORMAT, "version": VERSION, "subgoals": DEFAULT_SUBGOAL_RULE, **meta}
         self._write_meta()
 
     def trajectory_names(self) -> list[str]:
@@ -241,18 +238,25 @@ class DemoDataset:
         return sum(f.stat().st_size for f in self.root.rglob("*") if f.is_file())
 
 
-def relabel_subgoals(root: str | os.PathLike[str]) -> int:
-    """Recompute every trajectory's ``goal_hand_kp`` with the current sub-goal rule (``subgoal_labels`` from the
-    stored hand keypoints, stages and tool and goal poses), in place; returns how many labels changed.
+def subgoal_rule(meta: dict[str, Any]) -> str:
+    """The rule a dataset's ``goal_hand_kp`` was cut with (folders from before the key: the default)."""
+    return str(meta.get("subgoals", DEFAULT_SUBGOAL_RULE))
+
+
+def relabel_subgoals(root: str | os.PathLike[str], rule: str = DEFAULT_SUBGOAL_RULE) -> int:
+    """Recompute every trajectory's ``goal_hand_kp`` under ``rule`` (``subgoals.SUBGOAL_RULES``) from the stored
+    hand keypoints, stages and tool and goal poses, in place; returns how many trajectories changed.
 
     Each label file is rewritten under a temporary name and renamed over the old one, so a killed run leaves
     every trajectory with either its old or its new labels, and rerunning it finishes the job.
     """
+    if rule not in SUBGOAL_RULES:
+        raise DatasetError(f"unknown sub-goal rule {rule!r}; rules: {', '.join(SUBGOAL_RULES)}")
     dataset = DemoDataset(root)
     changed = 0
     for index, name in enumerate(dataset.names):
         td = dataset.trajectory(index)
-        labels = subgoal_labels(td["hand_kp"].numpy(), td["stage"].numpy(), td["tool_pose"].numpy(),
+        labels = subgoal_labels(td["hand_kp"].numpy(), td["stage"].numpy(), rule, td["tool_pose"].numpy(),
                                 td["goal_pose"].numpy()).astype(np.float32)
         old = td["goal_hand_kp"].numpy()
         if labels.shape != old.shape:
@@ -264,5 +268,5 @@ def relabel_subgoals(root: str | os.PathLike[str]) -> int:
         tmp.write_bytes(np.ascontiguousarray(labels).tobytes())
         os.replace(tmp, path)
         changed += 1
-    write_atomic(dataset.root / "meta.json", json.dumps({**dataset.meta, "subgoals": SUBGOAL_RULE}, indent=2) + "\n")
+    write_atomic(dataset.root / "meta.json", json.dumps({**dataset.meta, "subgoals": rule}, indent=2) + "\n")
     return changed

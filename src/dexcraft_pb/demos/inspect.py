@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from dexcraft_pb.demos.dataset import DemoDataset
+from dexcraft_pb.demos.dataset import DemoDataset, subgoal_rule
 from dexcraft_pb.demos.subgoals import stage_end_frames
 
 
@@ -20,7 +20,8 @@ def inspect_dataset(root: str | Path) -> dict[str, Any]:
         successes.append(bool(td["success"][-1]))
         for s in durations:
             durations[s].append(int((stage == s).sum()))
-        frames.append(stage_end_frames(stage, td["tool_pose"].numpy(), td["goal_pose"].numpy()))
+        frames.append(stage_end_frames(stage, subgoal_rule(ds.meta), td["tool_pose"].numpy(),
+                                       td["goal_pose"].numpy()))
     meta = ds.meta
     attempted = meta.get("attempted_seeds")
     summary = {
@@ -38,7 +39,7 @@ def inspect_dataset(root: str | Path) -> dict[str, Any]:
         "mean_stage_steps": {name: float(np.mean(durations[s])) if lengths else 0.0
                              for s, name in enumerate(("grasp", "align", "trigger"))},
         "subgoal_frames": frames[:10],
-        "subgoal_rule": meta.get("subgoals", "first-aligned (relabel with `dexcraft demos relabel`)"),
+        "subgoal_rule": subgoal_rule(meta),
         "bytes_on_disk": ds.bytes_on_disk(),
         "bytes_per_trajectory": ds.bytes_on_disk() // max(len(ds), 1),
     }

@@ -5,22 +5,30 @@ segments. The sub-goal frame of a segment is its last frame — the first frame 
 trajectory's last frame for the final segment — and ``goal_hand_kp[t]`` is the hand keypoints at the sub-goal
 frame of the segment that step t belongs to.
 
-The task's own stage counts the tool aligned as soon as it enters the success tolerance (4 cm, 30°), so cut
-there the aligning segment would end with the tool still 4-5 cm short of the goal, and a policy that reaches
-that sub-goal stops at the edge of the tolerance. The paper's aligning stage ends where the tool is at its goal
-pose and actuation takes over, so when the tool and goal poses are known (every stored demo has them) the
-aligning segment runs on to the frame where the tool comes closest to its goal pose (``subgoal_stages``).
+Two rules cut the segments (``SUBGOAL_RULES``):
+
+- ``first-aligned`` (the default): the task's own stages. The task counts the tool aligned as soon as it enters
+  the success tolerance (4 cm, 30°), so the aligning sub-goal holds the tool at the edge of the tolerance
+  (4.4-4.9 cm from the goal in the spray bottle and pliers demos).
+- ``closest-approach``: the aligning segment runs on to the frame where the tool comes closest to its goal pose
+  (``subgoal_stages``; needs the tool and goal poses, which every stored demo has), so its sub-goal holds the
+  tool on the goal (0.04 cm spray bottle, 0.14 cm pliers).
+
+Measured (README), neither is better on both tasks, so the default stays the task's stages.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from scipy.spatial.transform import Rotation
+from typing import TYPE_CHECKING
 
-from dexcraft_pb.tasks.base import SuccessThresholds
+import numpy as np
+
+if TYPE_CHECKING:  # the CLI imports the rule names; the simulator loads only when poses are scored
+    from dexcraft_pb.tasks.base import SuccessThresholds
 
 N_STAGES = 3
-TOLERANCE = SuccessThresholds()  # the tasks' success tolerance: the unit of the pose error
+SUBGOAL_RULES = ("first-aligned", "closest-approach")
+DEFAULT_SUBGOAL_RULE = "first-aligned"
 ALIGN, TRIGGER = 1, 2
 
 
@@ -41,9 +49,15 @@ def subgoal_frames(stage: np.ndarray) -> np.ndarray:
 
 
 def pose_error_score(tool_pose: np.ndarray, goal_pose: np.ndarray,
-                     thresholds: SuccessThresholds = TOLERANCE) -> np.ndarray:
+                     thresholds: SuccessThresholds | None = None) -> np.ndarray:
     """(T, 7) tool and goal poses (xyz + quaternion xyzw) -> (T,) position and rotation error, each in units of
-    the task's success tolerance, summed (1 + 1 on the edge of the tolerance, 0 on the goal)."""
+    the task's success tolerance (default: the tasks' ``SuccessThresholds``), summed (1 + 1 on the edge of the
+    tolerance, 0 on the goal)."""
+    from scipy.spatial.transform import Rotation
+
+    from dexcraft_pb.tasks.base import SuccessThresholds
+
+    thresholds = thresholds or SuccessThresholds()
     tool_pose, goal_pose = np.asarray(tool_pose, np.float64), np.asarray(goal_pose, np.float64)
     if tool_pose.ndim != 2 or tool_pose.shape[1] != 7 or goal_pose.shape != tool_pose.shape:
         raise ValueError(f"tool and goal poses must both be (T, 7), got {tool_pose.shape} and {goal_pose.shape}")
@@ -67,21 +81,28 @@ def subgoal_stages(stage: np.ndarray, tool_pose: np.ndarray, goal_pose: np.ndarr
     return out
 
 
-def stage_end_frames(stage: np.ndarray, tool_pose: np.ndarray | None = None,
+def _rule_stages(stage: np.ndarray, rule: str, tool_pose: np.ndarray | None,
+                 goal_pose: np.ndarray | None) -> np.ndarray:
+    if rule not in SUBGOAL_RULES:
+        raise ValueError(f"unknown sub-goal rule {rule!r}; rules: {', '.join(SUBGOAL_RULES)}")
+    if rule == "first-aligned":
+        return np.asarray(stage)
+    if tool_pose is None or goal_pose is None:
+        raise ValueError("the closest-approach rule needs the tool and goal poses")
+    return subgoal_stages(stage, tool_pose, goal_pose)
+
+
+def stage_end_frames(stage: np.ndarray, rule: str = DEFAULT_SUBGOAL_RULE, tool_pose: np.ndarray | None = None,
                      goal_pose: np.ndarray | None = None) -> list[int]:
-    """Sorted distinct sub-goal frames of a trajectory (one per stage it visits)."""
-    if tool_pose is not None and goal_pose is not None:
-        stage = subgoal_stages(stage, tool_pose, goal_pose)
-    return sorted(set(subgoal_frames(stage).tolist()))
+    """Sorted distinct sub-goal frames of a trajectory (one per stage it visits) under ``rule``."""
+    return sorted(set(subgoal_frames(_rule_stages(stage, rule, tool_pose, goal_pose)).tolist()))
 
 
-def subgoal_labels(hand_kp: np.ndarray, stage: np.ndarray, tool_pose: np.ndarray | None = None,
-                   goal_pose: np.ndarray | None = None) -> np.ndarray:
-    """(T, K, 3) keypoints + (T,) stages -> (T, K, 3) goal keypoints ``goal_hand_kp``; with the (T, 7) tool and
-    goal poses the aligning segment ends where the tool is closest to its goal (``subgoal_stages``)."""
+def subgoal_labels(hand_kp: np.ndarray, stage: np.ndarray, rule: str = DEFAULT_SUBGOAL_RULE,
+                   tool_pose: np.ndarray | None = None, goal_pose: np.ndarray | None = None) -> np.ndarray:
+    """(T, K, 3) keypoints + (T,) stages -> (T, K, 3) goal keypoints ``goal_hand_kp`` under ``rule`` (the
+    closest-approach rule also needs the (T, 7) tool and goal poses)."""
     hand_kp = np.asarray(hand_kp)
     if hand_kp.ndim != 3 or hand_kp.shape[0] != len(stage):
         raise ValueError(f"hand_kp must be (T, K, 3) with T = len(stage) = {len(stage)}, got {hand_kp.shape}")
-    if tool_pose is not None and goal_pose is not None:
-        stage = subgoal_stages(stage, tool_pose, goal_pose)
-    return hand_kp[subgoal_frames(stage)]
+    return hand_kp[subgoal_frames(_rule_stages(stage, rule, tool_pose, goal_pose))]

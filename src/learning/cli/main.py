@@ -12,6 +12,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
+from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES
 from dexcraft_pb.errors import DexcraftError
 from learning.cli import learn, sim
 from learning.cli.learn import DEFAULT_BATCH, DEFAULT_STEPS
@@ -151,11 +152,14 @@ def build_parser() -> Parser:
     _json_flag(inspect)
     inspect.set_defaults(func=sim.cmd_demos_inspect)
     relabel = demos.add_parser("relabel", help="recompute a dataset's sub-goal labels (goal_hand_kp) in place",
-                               description="Recompute every trajectory's goal_hand_kp with the current sub-goal "
-                                           "rule (the aligning stage ends where the tool is closest to its goal "
-                                           "pose), from the stored keypoints, stages and tool and goal poses. "
-                                           "Each file is replaced atomically; rerunning finishes a killed run.")
+                               description="Recompute every trajectory's goal_hand_kp under a sub-goal rule, "
+                                           "from the stored keypoints, stages and tool and goal poses. Each file "
+                                           "is replaced atomically; rerunning finishes a killed run.")
     relabel.add_argument("path", help="dataset folder")
+    relabel.add_argument("--rule", choices=SUBGOAL_RULES, default=DEFAULT_SUBGOAL_RULE,
+                         help="first-aligned: the aligning stage ends where the tool first enters the goal "
+                              "tolerance (the task's stages); closest-approach: where the tool comes closest to "
+                              "its goal pose (default: %(default)s)")
     _json_flag(relabel)
     relabel.set_defaults(func=sim.cmd_demos_relabel)
 

@@ -186,13 +186,13 @@ def cmd_demos_reobserve(args: argparse.Namespace) -> int:
 
 
 def cmd_demos_relabel(args: argparse.Namespace) -> int:
-    from dexcraft_pb.demos.dataset import SUBGOAL_RULE, relabel_subgoals
+    from dexcraft_pb.demos.dataset import relabel_subgoals
 
-    changed = relabel_subgoals(args.path)
+    changed = relabel_subgoals(args.path, args.rule)
     if args.json:
-        print_json_last({"path": str(args.path), "changed_trajectories": changed, "subgoals": SUBGOAL_RULE})
+        print_json_last({"path": str(args.path), "changed_trajectories": changed, "subgoals": args.rule})
     else:
-        print(f"{args.path}: sub-goal labels ({SUBGOAL_RULE}) rewritten in {changed} trajectories")
+        print(f"{args.path}: sub-goal labels ({args.rule}) rewritten in {changed} trajectories")
     return 0
 
 

@@ -157,7 +157,7 @@ class OraclePolicy:
     """The hierarchical policy fed the ground-truth sub-goals of the demo recorded from the same seed."""
 
     def __init__(self, low: GoalDiffusionPolicy, demos: str, env: Any, execute_steps: int | None = None) -> None:
-        from dexcraft_pb.demos.dataset import DemoDataset
+        from dexcraft_pb.demos.dataset import DemoDataset, subgoal_rule
         from dexcraft_pb.demos.subgoals import stage_end_frames
 
         self.low, self.env, self.execute_steps = low, env, execute_steps
@@ -165,7 +165,8 @@ class OraclePolicy:
         self.by_seed = {}
         for index, seed in enumerate(dataset.meta["seeds"]):
             td = dataset.trajectory(index)
-            frames = stage_end_frames(td["stage"].numpy(), td["tool_pose"].numpy(), td["goal_pose"].numpy())
+            frames = stage_end_frames(td["stage"].numpy(), subgoal_rule(dataset.meta), td["tool_pose"].numpy(),
+                                      td["goal_pose"].numpy())
             self.by_seed[int(seed)] = td["hand_kp"].numpy()[frames]
         self.inner: HierarchicalPolicy | None = None
 

@@ -10,6 +10,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 
+from dexcraft_pb.demos.dataset import subgoal_rule
 from dexcraft_pb.errors import DexcraftError
 from learning.data.keys import GOAL_HAND_KP
 from learning.policies.dense_gmm import SubgoalPolicy, SubgoalPolicyConfig
@@ -43,7 +44,8 @@ def train_high_level(task: str, demos: str | Path, out: str | Path, preset: str 
     config = TrainConfig(steps=steps, lr=lr, warmup_steps=min(100, steps // 10), ema_max_decay=0.0,
                          checkpoint_every=max(steps // 10, 1), seed=seed, grad_clip=1.0)
     meta = {"name": f"train high {task}", "kind": "high", "task": task, "demos": str(demos),
-            "num_demos": len(dataset), "policy_config": policy_config.to_dict(), "batch_size": batch_size}
+            "num_demos": len(dataset), "subgoals": subgoal_rule(dataset.meta),
+            "policy_config": policy_config.to_dict(), "batch_size": batch_size}
     summary = train(policy, buffer.sample, config, out, run_meta=meta, progress=progress, stop_after=stop_after)
     summary["samples_per_s"] = round(summary["steps_per_s"] * batch_size, 1)
     return summary

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
-from dexcraft_pb.demos.dataset import SUBGOAL_RULE, DemoDataset
+from dexcraft_pb.demos.dataset import DemoDataset, subgoal_rule
 from dexcraft_pb.errors import DexcraftError
 from learning.data.windows import DemoWindows
 from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
@@ -24,9 +23,6 @@ def open_demos(path: str | Path, task: str | None) -> DemoDataset:
         raise DexcraftError(f"{path}: holds {dataset.meta.get('task')!r} demos, not {task!r}")
     if len(dataset) == 0:
         raise DexcraftError(f"{path}: the dataset holds no trajectories")
-    if dataset.meta.get("subgoals") != SUBGOAL_RULE:
-        print(f"dexcraft: warning: {path}: sub-goals cut where the tool first entered the goal tolerance, not "
-              f"where it came closest; `dexcraft demos relabel {path}` recomputes them", file=sys.stderr)
     return dataset
 
 
@@ -52,7 +48,8 @@ def train_low_level(task: str, demos: str | Path, out: str | Path, preset: str =
                          checkpoint_every=max(steps // 10, 1), seed=seed)
     refuse_another_policy_config(out, policy_config)
     meta = {"name": f"train low {task}", "kind": "low", "task": task, "demos": str(demos),
-            "num_demos": len(dataset), "policy_config": policy_config.to_dict(), "batch_size": batch_size}
+            "num_demos": len(dataset), "subgoals": subgoal_rule(dataset.meta),
+            "policy_config": policy_config.to_dict(), "batch_size": batch_size}
     summary = train(policy, windows.sample, config, out, run_meta=meta, progress=progress, stop_after=stop_after)
     summary["samples_per_s"] = round(summary["steps_per_s"] * batch_size, 1)
     return summary

@@ -77,22 +77,6 @@ def test_bad_demo_folders(demos, tmp_path):
         train_low_level("lighter", other, tmp_path / "y", steps=1, progress=False)
 
 
-def test_demos_with_first_aligned_subgoals_get_a_warning(demos, tmp_path, capsys):
-    import shutil
-
-    from learning.train.low_level import open_demos
-
-    open_demos(demos, "lighter")
-    assert "relabel" not in capsys.readouterr().err
-    old = tmp_path / "old_labels"
-    shutil.copytree(demos, old)
-    meta = json.loads((old / "meta.json").read_text())
-    del meta["subgoals"]  # written before the closest-approach rule
-    (old / "meta.json").write_text(json.dumps(meta))
-    open_demos(old, "lighter")
-    assert f"dexcraft demos relabel {old}" in capsys.readouterr().err
-
-
 def test_demos_without_point_clouds_are_refused(tmp_path):
     root = tmp_path / "state_only"
     writer = DemoWriter(root, {"task": "pen", "hand": "leap", "source": "random", "obs_mode": "state"})
