@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dexcraft_pb.sim.pose import pose_errors
+
 if TYPE_CHECKING:  # the CLI imports the rule names; the simulator loads only when poses are scored
     from dexcraft_pb.tasks.base import SuccessThresholds
 
@@ -53,18 +55,14 @@ def pose_error_score(tool_pose: np.ndarray, goal_pose: np.ndarray,
     """(T, 7) tool and goal poses (xyz + quaternion xyzw) -> (T,) position and rotation error, each in units of
     the task's success tolerance (default: the tasks' ``SuccessThresholds``), summed (1 + 1 on the edge of the
     tolerance, 0 on the goal)."""
-    from scipy.spatial.transform import Rotation
-
     from dexcraft_pb.tasks.base import SuccessThresholds
 
     thresholds = thresholds or SuccessThresholds()
-    tool_pose, goal_pose = np.asarray(tool_pose, np.float64), np.asarray(goal_pose, np.float64)
+    tool_pose, goal_pose = np.asarray(tool_pose), np.asarray(goal_pose)
     if tool_pose.ndim != 2 or tool_pose.shape[1] != 7 or goal_pose.shape != tool_pose.shape:
         raise ValueError(f"tool and goal poses must both be (T, 7), got {tool_pose.shape} and {goal_pose.shape}")
-    position = np.linalg.norm(tool_pose[:, :3] - goal_pose[:, :3], axis=1)
-    rotation = np.degrees((Rotation.from_quat(tool_pose[:, 3:]) * Rotation.from_quat(goal_pose[:, 3:]).inv())
-                          .magnitude())
-    return position / thresholds.position + rotation / thresholds.rotation_deg
+    position, rotation_deg = pose_errors(tool_pose, goal_pose)
+    return position / thresholds.position + rotation_deg / thresholds.rotation_deg
 
 
 def subgoal_stages(stage: np.ndarray, tool_pose: np.ndarray, goal_pose: np.ndarray) -> np.ndarray:

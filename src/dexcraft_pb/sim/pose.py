@@ -40,6 +40,15 @@ class Pose:
         return np.array([*self.p, *self.q_xyzw], dtype=np.float64)
 
 
+def pose_errors(pose: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(..., 7) poses and targets (xyz + quaternion xyzw) -> (position error m, rotation error deg), each (...)."""
+    pose, target = np.asarray(pose, np.float64), np.asarray(target, np.float64)
+    position = np.linalg.norm(pose[..., :3] - target[..., :3], axis=-1)
+    relative = (Rotation.from_quat(pose[..., 3:].reshape(-1, 4))
+                * Rotation.from_quat(target[..., 3:].reshape(-1, 4)).inv())
+    return position, np.degrees(relative.magnitude()).reshape(position.shape)
+
+
 def quat_xyzw_to_wxyz(q_xyzw: np.ndarray) -> np.ndarray:
     q = np.asarray(q_xyzw)
     return np.concatenate([q[..., 3:4], q[..., :3]], axis=-1)

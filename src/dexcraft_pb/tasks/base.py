@@ -25,7 +25,7 @@ from dexcraft_pb.robots.joint_orders import LEAP_FINGER_LINKS, LEAP_KEYPOINT_LIN
 from dexcraft_pb.robots.xarm6_leap import XArm6Leap
 from dexcraft_pb.sim.cameras import DEFAULT_CAMERAS, PointCloudConfig, capture, capture_pointcloud, scene_pointcloud
 from dexcraft_pb.sim.client import PhysicsConfig, configure, make_client
-from dexcraft_pb.sim.pose import Pose
+from dexcraft_pb.sim.pose import Pose, pose_errors
 from dexcraft_pb.sim.render import render_rgb
 from dexcraft_pb.tools.fixtures import load_fixture, load_ghost, reference_for, support_for
 from dexcraft_pb.tools.loader import ToolHandle, load_tool, reset_base_frame
@@ -201,10 +201,8 @@ class DexToolTask:
 
     def pose_error(self) -> tuple[float, float]:
         """(position error m, orientation error deg) of the tool against the goal."""
-        tool = self.tool.pose()
-        pos = float(np.linalg.norm(np.subtract(tool.p, self.goal.p)))
-        rel = Rotation.from_quat(tool.q_xyzw) * Rotation.from_quat(self.goal.q_xyzw).inv()
-        return pos, float(np.degrees(rel.magnitude()))
+        position, rotation_deg = pose_errors(self.tool.pose().as_array(), self.goal.as_array())
+        return float(position), float(rotation_deg)
 
     def _blow_up(self) -> str:
         qvel = self.robot.joint_velocities()
