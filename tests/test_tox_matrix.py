@@ -34,9 +34,14 @@ def test_every_task_is_in_the_matrix(method: str):
 def test_matrix_commands_parse():
     """Each dexcraft command line of the matrix is accepted by the CLI parser (placeholders filled in)."""
     parser = build_parser()
-    commands = [line for section in _sections().values() for line in
-                section.get("commands", "").replace("\\\n", " ").splitlines() if line.strip().startswith("dexcraft")]
+    lines = [line.strip() for section in _sections().values()
+             for line in section.get("commands", "").replace("\\\n", " ").splitlines()]
+    # a factor-conditional line ("spray_bottle: dexcraft ...", "!spray_bottle: ...") runs only in matching envs
+    commands = [re.sub(r"^!?[\w,]+:\s*", "", line) for line in lines]
+    commands = [line for line in commands if line.startswith("dexcraft")]
     assert len(commands) >= 9
+    spray_low = [line for line in lines if line.startswith("spray_bottle: dexcraft train low")]
+    assert len(spray_low) == 1 and "--goal-noise 0.03" in spray_low[0]
     for line in commands:
         argv = shlex.split(re.sub(r"\{env:(\w+)\}", lambda m: {"TASK": "pen", "DEMOS": "20"}.get(m[1], "x"), line))
         parser.parse_args(argv[1:])  # exits 2 on an unknown option

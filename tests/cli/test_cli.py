@@ -45,6 +45,8 @@ def test_quickstart_fast_runs_the_whole_pipeline(tmp_path):
                                    "--object-share", "1.5"],
                                   ["train", "high", "--task", "pen", "--demos", "d", "--out", "o",
                                    "--scene-points", "-3"],
+                                  ["eval-subgoals", "--run", "r", "--task", "pen", "--demos", "d",
+                                   "--stride", "0"],
                                   ["nonsense"], ["robots"]])
 def test_bad_input_is_one_line_and_exit_2(argv):
     proc = run_cli(*argv)

@@ -9,9 +9,10 @@ from pathlib import Path
 from dexcraft_pb.errors import DexcraftError
 
 # The laptop training budget per level, one core and a 100-demo set: low about 60 min (~315 samples/s), high about
-# 44 min (~49 samples/s). Pliers, 100 episodes: 4% success at 3000 / 2500 steps, 22% at 9000 / 8000 and 30% at
-# 18000 / 8000, where the low level's training loss was still falling.
-DEFAULT_STEPS = {"low": 18000, "high": 8000}
+# 80 min (~54 samples/s). Pliers, 100 episodes: 4% success at 3000 / 2500 steps, 22% at 9000 / 8000, 30% at
+# 18000 / 8000 (the low level's loss was still falling at 9000) and 40% at 18000 / 16000, where the high level's
+# held-out sub-goal error drops (spray bottle align stage 6.1 -> 4.7 cm; `dexcraft eval-subgoals`).
+DEFAULT_STEPS = {"low": 18000, "high": 16000}
 DEFAULT_BATCH = {"low": 64, "high": 16}
 
 
@@ -81,6 +82,32 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if agg["median_closest_position_error"] is not None:
             print(f"  grasped episodes: the tool came within {100 * agg['median_closest_position_error']:.1f} cm and "
                   f"{agg['median_closest_rotation_error_deg']:.0f} deg of the goal (medians)")
+    return 0
+
+
+def cmd_eval_subgoals(args: argparse.Namespace) -> int:
+    import torch
+
+    from learning.eval.subgoal_error import subgoal_errors
+    from learning.train.high_level import HIGH_KEYS, load_high_level
+    from learning.train.low_level import open_demos
+
+    torch.set_num_threads(args.threads)
+    run = Path(args.run)
+    if not (run / "high" / "checkpoints" / "last.pt").is_file():
+        raise DexcraftError(f"{run}: no trained high level (expected {run / 'high'}/checkpoints/last.pt)")
+    policy = load_high_level(run / "high", task=args.task)
+    dataset = open_demos(args.demos, args.task, required_keys=HIGH_KEYS)
+    figures = subgoal_errors(policy, dataset, stride=args.stride, mode=args.subgoal == "mode", seed=args.seed)
+    if args.json:
+        print(json.dumps({"task": args.task, "run": str(run), "demos": str(args.demos), **figures}))
+        return 0
+    print(f"{args.task}: {args.subgoal}d sub-goals on {figures['n_frames']} frames of {args.demos} "
+          f"(every {args.stride}th), mean keypoint / centroid error:")
+    for name, row in (("all", figures["all"]), *figures["stages"].items()):
+        if row["n"]:
+            print(f"  {name:8s} {100 * row['keypoint_m']:5.2f} cm / {100 * row['centroid_m']:5.2f} cm  "
+                  f"({row['n']} frames)")
     return 0
 
 

@@ -214,6 +214,23 @@ def build_parser() -> Parser:
     _json_flag(evaluate)
     evaluate.set_defaults(func=learn.cmd_eval)
 
+    subgoals = sub.add_parser(
+        "eval-subgoals", help="how far a high level's sub-goals land from a demo dataset's labels, per stage",
+        description="Predict the sub-goal of every STRIDE-th frame of a demo dataset with a run's high level and "
+                    "report the mean distance to the demo's sub-goal label (16 hand keypoints, and their "
+                    "centroid) per task stage. On demos the policy never saw (e.g. expert demos from the "
+                    "evaluation seeds) this is its validation error.")
+    subgoals.add_argument("--run", required=True, help="run folder holding high/")
+    subgoals.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    subgoals.add_argument("--demos", required=True, help="demo dataset folder (LEAP, point clouds)")
+    subgoals.add_argument("--stride", type=_positive, default=10, help="every STRIDE-th frame (default: %(default)s)")
+    subgoals.add_argument("--subgoal", choices=("sample", "mode"), default="sample",
+                          help="a sampled GMM anchor (the paper) or the most likely one (default: %(default)s)")
+    subgoals.add_argument("--seed", type=int, default=0, help="seed of the sampling (default: %(default)s)")
+    subgoals.add_argument("--threads", type=_positive, default=1, help="torch threads (default: %(default)s)")
+    _json_flag(subgoals)
+    subgoals.set_defaults(func=learn.cmd_eval_subgoals)
+
     robots = sub.add_parser("robots", help="robot conventions").add_subparsers(
         dest="robots_command", required=True, metavar="ROBOTS_COMMAND", parser_class=Parser)
     info = robots.add_parser("info", help="joint orders, adapter slots, keypoint links, limits")

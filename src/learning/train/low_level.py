@@ -15,10 +15,11 @@ from learning.train.trainer import TrainConfig, load_checkpoint, seed_everything
 REQUIRED_KEYS = ("pointcloud", "point_labels", "hand_kp", "qpos", "qvel", "prev_target", "eef_pose")
 
 
-def open_demos(path: str | Path, task: str | None) -> DemoDataset:
-    dataset = DemoDataset(path, required_keys=REQUIRED_KEYS)
+def open_demos(path: str | Path, task: str | None, required_keys: tuple[str, ...] = REQUIRED_KEYS) -> DemoDataset:
+    """A LEAP demo dataset of ``task`` holding ``required_keys``, or one clear error."""
+    dataset = DemoDataset(path, required_keys=required_keys)
     if dataset.meta.get("hand") != "leap":
-        raise DexcraftError(f"{path}: holds {dataset.meta.get('hand')!r}-hand demos; the low level needs 'leap'")
+        raise DexcraftError(f"{path}: holds {dataset.meta.get('hand')!r}-hand demos; the policy needs 'leap'")
     if task is not None and dataset.meta.get("task") != task:
         raise DexcraftError(f"{path}: holds {dataset.meta.get('task')!r} demos, not {task!r}")
     if len(dataset) == 0:

@@ -1,26 +1,17 @@
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch
 
-from dexcraft_pb.demos.collect import record_episode
-from dexcraft_pb.demos.dataset import DemoDataset, DemoWriter
-from dexcraft_pb.registration import make
+from dexcraft_pb.demos.dataset import DemoDataset
 from learning.data.normalizer import MinMaxNormalizer
 from learning.data.windows import DemoWindows, pad_trajectory, state_vector
+from tests.learning.random_demos import record_random_demos
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ds")
-    writer = DemoWriter(root, {"task": "pen", "hand": "leap", "source": "random", "obs_mode": "pointcloud"})
-    with make("pen", obs_mode="pointcloud", max_episode_steps=20) as env:
-        for seed in range(3):
-            rng = np.random.default_rng(seed)
-            traj, _ = record_episode(env, lambda o, i, r=rng: r.uniform(-0.05, 0.05, 22), seed)
-            writer.add(traj)
-    return DemoDataset(root)
+    return DemoDataset(record_random_demos(tmp_path_factory.mktemp("ds"), "pen", episodes=3, steps=20))
 
 
 def test_padding_keeps_every_real_step_and_flags_the_rest(dataset):

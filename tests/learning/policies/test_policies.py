@@ -11,18 +11,12 @@ from dexcraft_pb.demos.dataset import DemoWriter
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.registration import make
 from learning.train.low_level import load_low_level, train_low_level
+from tests.learning.random_demos import record_random_demos
 
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
-    root = tmp_path_factory.mktemp("demos")
-    writer = DemoWriter(root, {"task": "lighter", "hand": "leap", "source": "random", "obs_mode": "pointcloud"})
-    with make("lighter", obs_mode="pointcloud", max_episode_steps=20) as env:
-        for seed in range(2):
-            rng = np.random.default_rng(seed)
-            traj, _ = record_episode(env, lambda o, i, r=rng: r.uniform(-0.05, 0.05, 22), seed)
-            writer.add(traj)
-    return root
+    return record_random_demos(tmp_path_factory.mktemp("demos"), "lighter", episodes=2, steps=20)
 
 
 def test_low_level_trains_loads_and_predicts(demos, tmp_path):
