@@ -102,7 +102,8 @@ def cmd_eval_subgoals(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"task": args.task, "run": str(run), "demos": str(args.demos), **figures}))
         return 0
-    print(f"{args.task}: {args.subgoal}d sub-goals on {figures['n_frames']} frames of {args.demos} "
+    kind = "most likely" if args.subgoal == "mode" else "sampled"
+    print(f"{args.task}: {kind} sub-goals on {figures['n_frames']} frames of {args.demos} "
           f"(every {args.stride}th), mean keypoint / centroid error:")
     for name, row in (("all", figures["all"]), *figures["stages"].items()):
         if row["n"]:
