@@ -1,7 +1,7 @@
 """Evaluate a policy on seeded episodes, in parallel worker processes, and write ``eval_info.json``.
 
 A policy is built in each worker by a picklable factory ``factory(env) -> policy`` where the policy has
-``reset()`` and ``act(obs, info) -> action (22,)``. Episode ``i`` always uses seed ``seed + i`` and results
+``reset(episode_seed)`` and ``act(obs, info) -> action (22,)``. Episode ``i`` always uses seed ``seed + i`` and results
 are sorted by seed, so the output does not depend on the number of workers.
 
 ``eval_info.json`` follows the layout LeRobot users know: ``per_episode`` (one record per episode) and
@@ -43,7 +43,7 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 
 def run_policy_episode(env: Any, policy: Any, seed: int, frames: list[np.ndarray] | None = None) -> dict[str, Any]:
     obs, info = env.reset(seed=seed)
-    policy.reset()
+    policy.reset(seed)
     reached = {"grasp": False, "align": False, "trigger": False}
     rewards = []
     # the closest the grasped tool came to the goal pose: how far an align failure missed by
@@ -177,7 +177,7 @@ class ExpertPolicy:
 
         self.expert = expert_for(env.task_name)(env)
 
-    def reset(self) -> None:
+    def reset(self, episode_seed: int | None = None) -> None:
         self.expert.reset()
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
@@ -190,7 +190,7 @@ class ZeroPolicy:
     def __init__(self, env: Any) -> None:
         pass
 
-    def reset(self) -> None:
+    def reset(self, episode_seed: int | None = None) -> None:
         pass
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:

@@ -91,10 +91,12 @@ class HierarchicalPolicy:
         self.seed = seed
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, episode_seed: int | None = None) -> None:
+        """Start an episode; its sampling noise comes from (policy seed, episode seed), so episodes differ."""
         self.history: deque[dict[str, np.ndarray]] = deque(maxlen=self.n_obs)
         self.queue: list[np.ndarray] = []
-        self.generator = torch.Generator().manual_seed(self.seed)
+        streams = [self.seed] if episode_seed is None else [self.seed, episode_seed]
+        self.generator = torch.Generator().manual_seed(int(np.random.SeedSequence(streams).generate_state(1)[0]))
         self.oracle_index = 0
         self.subgoal: np.ndarray | None = None
         if self.filter is not None:
@@ -170,13 +172,14 @@ class OraclePolicy:
             self.by_seed[int(seed)] = td["hand_kp"].numpy()[frames]
         self.inner: HierarchicalPolicy | None = None
 
-    def reset(self) -> None:
+    def reset(self, episode_seed: int | None = None) -> None:
         seed = self.env.seed
         if seed not in self.by_seed:
             from dexcraft_pb.errors import DexcraftError
 
             raise DexcraftError(f"oracle mode needs a demo recorded from seed {seed}; evaluate on the demo seeds")
         self.inner = HierarchicalPolicy(self.low, oracle=self.by_seed[seed], execute_steps=self.execute_steps)
+        self.inner.reset(episode_seed)
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
         assert self.inner is not None

@@ -208,3 +208,19 @@ def test_execute_steps_replans_after_k_actions_of_each_chunk():
         np.testing.assert_allclose([policy.act(obs, {"stage": 0})[0] for _ in range(6)], expected, atol=1e-6)
     with pytest.raises(ValueError, match="execute_steps"):
         HierarchicalPolicy(low, oracle=oracle, execute_steps=5)
+
+
+def test_each_episode_draws_its_own_sampling_noise():
+    from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
+    from learning.policies.hierarchical import HierarchicalPolicy
+
+    low = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(preset="laptop"))
+
+    def first_draw(episode_seed, policy_seed=3):
+        policy = HierarchicalPolicy(low, oracle=np.zeros((1, 16, 3)), seed=policy_seed)
+        policy.reset(episode_seed)
+        return torch.randn(4, generator=policy.generator)
+
+    assert torch.equal(first_draw(100), first_draw(100))  # the same episode replays exactly
+    assert not torch.equal(first_draw(100), first_draw(101))  # the next episode is not a copy of it
+    assert not torch.equal(first_draw(100), first_draw(100, policy_seed=4))  # nor is another policy seed's
