@@ -7,6 +7,7 @@ same names; ``learning.data.keys`` re-exports these and adds learning-only keys.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import Final
 
 import numpy as np
@@ -17,6 +18,41 @@ N_POINTS: Final[int] = 1024
 N_KEYPOINTS: Final[int] = 16
 N_CAMERAS: Final[int] = 2
 IMAGE_SIZE: Final[int] = 128
+
+
+class Stage(IntEnum):
+    """The stage of a tool-use episode, stored per step under ``stage`` in LEAP demos (paper §4).
+
+    GRASP: reaching and closing the hand on the tool; ALIGN: carrying the held tool to its goal pose; TRIGGER:
+    pressing the tool's joint past its threshold while aligned. ``stage_name`` gives the lower-case names that
+    stage-rate dicts, JSON files and the report use.
+    """
+
+    GRASP = 0
+    ALIGN = 1
+    TRIGGER = 2
+
+
+class PretrainStage(IntEnum):
+    """The stage of a G2D-Pretrain grasp trajectory (floating Shadow hand), stored under ``stage`` in its shards.
+
+    APPROACH: the open hand moves to the pre-grasp; CLOSE: the fingers squeeze to the grasp; LIFT: the held
+    object is lifted and carried. A separate enum because the same key means another sequence here.
+    """
+
+    APPROACH = 0
+    CLOSE = 1
+    LIFT = 2
+
+
+def stage_name(stage: int) -> str:
+    """``"grasp"``, ``"align"`` or ``"trigger"`` for a tool-task stage id."""
+    return Stage(stage).name.lower()
+
+
+# The tool-task stage names in stage order, as the keys of every ``stage_rates`` dict.
+STAGE_NAMES: Final[tuple[str, ...]] = tuple(s.name.lower() for s in Stage)
+N_STAGES: Final[int] = len(Stage)
 
 
 @dataclass(frozen=True)

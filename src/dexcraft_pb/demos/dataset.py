@@ -32,7 +32,7 @@ from tensordict import TensorDict
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.keys import GOAL_HAND_KP
-from dexcraft_pb.sim.urdf import write_atomic
+from dexcraft_pb.io import write_atomic
 
 FORMAT = "dexcraft-demos"
 VERSION = 1

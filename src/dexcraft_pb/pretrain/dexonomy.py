@@ -587,7 +587,7 @@ def write_dexonomy_fixture(
     """
     import trimesh  # local: only fixtures and object code need it
 
-    from dexcraft_pb.sim.urdf import write_atomic
+    from dexcraft_pb.io import write_atomic
 
     if version not in (1, 2):
         raise ValueError(f"version must be 1 or 2, got {version}")

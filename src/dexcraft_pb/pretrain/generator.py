@@ -72,7 +72,7 @@ from dexcraft_pb.pretrain.trajectories import (
     object_for_record,
     run_attempt,
 )
-from dexcraft_pb.sim.urdf import write_atomic
+from dexcraft_pb.io import write_atomic
 
 FORMAT = "dexcraft-g2d-pretrain"
 VERSION = 1

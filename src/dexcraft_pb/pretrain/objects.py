@@ -38,7 +38,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from dexcraft_pb.sim.urdf import write_atomic
+from dexcraft_pb.io import write_atomic
 
 KINDS: tuple[str, ...] = ("box", "cylinder", "sphere", "capsule", "cone", "torus", "handle", "convex_hull")
 PRIMITIVE_KINDS: tuple[str, ...] = ("box", "cylinder", "sphere", "capsule")  # URDF/PyBullet has these shapes

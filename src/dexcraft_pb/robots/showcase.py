@@ -17,7 +17,7 @@ from dexcraft_pb.robots.xarm6_leap import XArm6Leap
 from dexcraft_pb.sim.client import make_client
 from dexcraft_pb.sim.pose import Pose
 from dexcraft_pb.sim.render import render_rgb
-from dexcraft_pb.sim.urdf import write_atomic
+from dexcraft_pb.io import write_atomic
 
 SHADOW_SHOWCASE_POSE = Pose((-0.25, 0.3, 0.25), (0.0, 0.0, 0.0, 1.0))
 

@@ -22,7 +22,8 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from dexcraft_pb.sim.pose import Pose
-from dexcraft_pb.sim.urdf import Robot, robot_to_urdf, write_atomic
+from dexcraft_pb.io import write_atomic
+from dexcraft_pb.sim.urdf import Robot, robot_to_urdf
 from dexcraft_pb.tools.registry import resolve_spec
 from dexcraft_pb.tools.spec import (
     TOOL_LATERAL_FRICTION,

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.sim.urdf import write_atomic
+from dexcraft_pb.io import write_atomic
 
 
 @dataclass(frozen=True)

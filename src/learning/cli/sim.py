@@ -122,7 +122,7 @@ def cmd_expert(args: argparse.Namespace) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        from dexcraft_pb.sim.urdf import write_atomic
+        from dexcraft_pb.io import write_atomic
 
         write_atomic(out / f"expert_{args.task}.json", json.dumps(stats, indent=2) + "\n")
     summary = {k: v for k, v in stats.items() if k != "per_episode"}

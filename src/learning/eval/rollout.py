@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from dexcraft_pb.registration import make
-from dexcraft_pb.sim.urdf import write_atomic
+from dexcraft_pb.io import write_atomic
 
 PolicyFactory = Callable[[Any], Any]
 
