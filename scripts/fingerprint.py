@@ -21,7 +21,8 @@ from pathlib import Path
 
 # Fields of a json file that depend on when or where a run happened, not on what it computed.
 VOLATILE = {"wall_time_s", "steps_per_s", "samples_per_s", "created", "time", "elapsed_s", "duration_s",
-            "episodes_per_min", "wall_s", "path", "eval_info", "demos", "sources", "run", "out", "seconds"}
+            "episodes_per_min", "wall_s", "eval_s", "eval_ep_s", "path", "eval_info", "demos", "sources", "run",
+            "out", "seconds", "source_dataset", "generation_cpu_s"}
 
 
 def _run(*args: str) -> str:
@@ -62,12 +63,14 @@ def fingerprint(out: Path, task: str, steps: int) -> dict[str, object]:
     _run("demos", "collect", "--task", task, "--num", "2", "--source", "expert", "--out", str(src), "--seed", "0",
          "--json")
     _run("demos", "augment", "--task", task, "--sources", str(src), "--num", "2", "--out", str(aug), "--json")
-    result: dict[str, object] = {"task": task, "sources": dataset_hashes(src), "mimicgen": dataset_hashes(aug)}
+    result: dict[str, object] = {"task": task, "source_demos": dataset_hashes(src),
+                              "mimicgen_demos": dataset_hashes(aug)}
     for level in ("low", "high"):
         summary = json.loads(_run("train", level, "--task", task, "--demos", str(aug), "--out", str(run / level),
                                   "--steps", str(steps), "--seed", "0", "--threads", "1", "--json"))
         curve = (run / level / "loss.csv").read_text()
-        result[level] = {"final_loss": summary["final_loss"], "loss_csv": hashlib.sha256(curve.encode()).hexdigest()[:16]}
+        result[level] = {"final_loss": summary["final_loss"],
+                         "loss_csv": hashlib.sha256(curve.encode()).hexdigest()[:16]}
     _run("eval", "--run", str(run), "--task", task, "--episodes", "3", "--workers", "1", "--max-steps", "40",
          "--videos", "0", "--seed", "100000", "--json")
     info = json.loads((run / f"eval_{task}" / "eval_info.json").read_text())
@@ -85,7 +88,8 @@ def main() -> int:
     result = fingerprint(Path(args.out), args.task, args.steps)
     print(json.dumps(result, sort_keys=True))
     if args.compare:
-        old = json.loads(Path(args.compare).read_text())
+        old = _strip(json.loads(Path(args.compare).read_text()))
+        result = _strip(result)
         diffs = [k for k in sorted(set(old) | set(result)) if old.get(k) != result.get(k)]
         if diffs:
             print(f"differs in: {', '.join(diffs)}", file=sys.stderr)

@@ -1,21 +1,33 @@
-"""Learning benchmarks behind ``dexcraft bench policy|train`` (figures, never CI assertions)."""
+"""Learning benchmarks behind ``dexcraft bench policy|train`` (figures, never CI assertions).
+
+The policy benchmarks time the networks on random inputs of the real shapes, with the optimiser the trainer
+builds for the preset (``learning.optim``), so a figure here is what a training run gets.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import statistics
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
+
+import torch
+from torch import Tensor
 
 from dexcraft_pb.benchmarks import machine_info
 from dexcraft_pb.keys import N_POINTS
-from learning.modules.pointnet2 import bench_high_level
+from learning.modules.dense_gmm import DenseGMMHead, DenseGMMNet
+from learning.modules.diffusion import GoalConditionedDiffusion, GoalDiffusionConfig
+from learning.modules.pointnet2 import PointNet2Config, PointNet2MSG
+from learning.objectives.gmm_nll import high_level_gmm_loss
+from learning.optim import TrainConfig, make_optimizer
 from learning.policies.dense_gmm import SubgoalPolicyConfig
 from learning.policies.goal_diffusion import GoalDiffusionPolicyConfig
 
 
 def bench_policy(preset: str = "laptop", repeats: int = 10) -> dict[str, Any]:
     """One-core latency: a high-level call, a low-level call (DDIM 10) and one action chunk (both)."""
-    from learning.modules.diffusion import bench_low_level
-
     high_cfg = SubgoalPolicyConfig(preset=preset)
     low_cfg = GoalDiffusionPolicyConfig(preset=preset)
     # The backbone benchmark feeds 2 one-hot channels; the policy's third (keypoint) channel costs nothing.
@@ -31,22 +43,201 @@ def bench_policy(preset: str = "laptop", repeats: int = 10) -> dict[str, Any]:
             "low_params": low["params"], "machine": {**machine_info(), "torch_threads": 1}}
 
 
-def bench_train(preset: str = "laptop", low_batch_size: int = 64, high_batch_size: int = 16, repeats: int = 5,
-                threads: int = 1) -> dict[str, Any]:
+def bench_train(preset: str = "laptop", low_batch_size: int | None = None, high_batch_size: int | None = None,
+                repeats: int = 5, threads: int = 1) -> dict[str, Any]:
     """Training throughput (samples/s) of the low level and the high level on random inputs.
 
-    The default batch sizes are those `dexcraft train` uses, so the figures match a real training run.
+    The default batch sizes (None) are the preset's, those `dexcraft train` uses, so the figures match a real
+    training run.
     """
-    from learning.modules.diffusion import bench_low_level
-
     low_cfg = GoalDiffusionPolicyConfig(preset=preset)
     high_cfg = SubgoalPolicyConfig(preset=preset)
+    low_batch_size = low_batch_size or low_cfg.training.batch_size
     low = bench_low_level(low_cfg.network, threads=threads, repeats=2, train_batch_size=low_batch_size,
-                          train_repeats=repeats, num_points=low_cfg.scene_points or N_POINTS)
-    high_batch = high_batch_size
+                          train_repeats=repeats, num_points=low_cfg.scene_points or N_POINTS,
+                          training=low_cfg.training)
+    high_batch = high_batch_size or high_cfg.training.batch_size
     high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=threads,
-                            repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or N_POINTS)
+                            repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or N_POINTS,
+                            training=high_cfg.training)
     return {"config": preset, "batch_size": low_batch_size, "samples_per_s": round(low["train_samples_per_s"], 1),
             "low_samples_per_s": round(low["train_samples_per_s"], 1),
             "high_samples_per_s": round(high[f"train_samples_per_s_b{high_batch}"], 1), "high_batch_size": high_batch,
             "threads": threads, "machine": machine_info()}
+
+
+def _synthetic_batch(
+    config: GoalDiffusionConfig, batch: int, num_points: int, seed: int
+) -> dict[str, Tensor]:
+    """Random inputs of the right shapes and plausible metric ranges (a 0.5 m workspace)."""
+    g = torch.Generator().manual_seed(seed)
+    c, To = config.encoder, config.n_obs_steps
+    out = {
+        "pointcloud": torch.rand(batch, To, num_points, 3, generator=g) * 0.5,
+        "hand_kp": torch.rand(batch, To, c.num_keypoints, 3, generator=g) * 0.5,
+        "goal_hand_kp": torch.rand(batch, c.num_keypoints, 3, generator=g) * 0.5,
+        "state": torch.randn(batch, To, c.state_dim, generator=g),
+    }
+    if c.point_feature_dim:
+        out["point_features"] = torch.rand(batch, To, num_points, c.point_feature_dim, generator=g)
+    return out
+
+
+def _median_ms(fn: Callable[[], object], repeats: int, warmup: int) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+def bench_low_level(
+    config: GoalDiffusionConfig,
+    threads: int = 1,
+    num_points: int = 1024,
+    repeats: int = 10,
+    train_batch_size: int = 0,
+    train_repeats: int = 5,
+    seed: int = 0,
+    training: TrainConfig | None = None,
+) -> dict[str, float]:
+    """Time one low-level policy call on this CPU (medians over ``repeats``, after warm-up).
+
+    Args:
+        config: network to build (random weights).
+        threads: torch intra-op threads during the measurement (restored afterwards).
+        num_points: scene points per observation step.
+        repeats: timed repetitions per figure.
+        train_batch_size: when > 0, also time training steps (loss, backward, AdamW step) at this batch size.
+        train_repeats: timed training steps.
+        seed: seed of the weights and inputs.
+        training: the optimiser settings to time (the ones ``dexcraft train`` uses for the preset).
+
+    Returns:
+        ``params`` (total), ``encoder_params``, ``unet_params``, ``encoder_ms`` (batch 1, To steps),
+        ``unet_ms`` (one denoising pass, condition term precomputed), ``chunk_ms`` (encoder once + all DDIM
+        steps, batch 1), ``threads``, and with training ``train_step_ms`` and ``train_samples_per_s``.
+    """
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with torch.random.fork_rng():  # seeded weights without disturbing the caller's global RNG
+            torch.manual_seed(seed)
+            model = GoalConditionedDiffusion(config).eval()
+        obs = _synthetic_batch(config, 1, num_points, seed)
+        gen = torch.Generator().manual_seed(seed)
+        with torch.no_grad():
+            cond_film = model.unet.condition_film(model.encode(**obs))
+            x = torch.randn(1, config.horizon, config.action_dim)
+            t = torch.tensor([config.num_train_timesteps - 1])
+            result: dict[str, float] = {
+                "params": float(sum(p.numel() for p in model.parameters())),
+                "encoder_params": float(sum(p.numel() for p in model.encoder.parameters())),
+                "unet_params": float(sum(p.numel() for p in model.unet.parameters())),
+                "threads": float(threads),
+                "encoder_ms": _median_ms(lambda: model.encode(**obs), repeats, 2),
+                "unet_ms": _median_ms(lambda: model.unet.denoise(x, t, cond_film), repeats, 2),
+                "chunk_ms": _median_ms(lambda: model.sample_actions(**obs, generator=gen), repeats, 2),
+            }
+        if train_batch_size > 0:
+            model.train()
+            batch = _synthetic_batch(config, train_batch_size, num_points, seed + 1)
+            action = torch.rand(train_batch_size, config.horizon, config.action_dim, generator=gen) * 2 - 1
+            optimizer = make_optimizer(model, training or TrainConfig())
+
+            def train_step() -> None:
+                optimizer.zero_grad(set_to_none=True)
+                model.compute_loss(action, **batch, generator=gen).backward()
+                optimizer.step()
+
+            step_ms = _median_ms(train_step, train_repeats, 1)
+            result["train_step_ms"] = step_ms
+            result["train_samples_per_s"] = train_batch_size / (step_ms / 1e3)
+        return result
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _toy_high_level_input(
+    batch: int, num_scene: int, num_hand: int, generator: torch.Generator
+) -> tuple[Tensor, Tensor]:
+    """Random tabletop-sized input: ``xyz`` ``B,N,3`` in a 0.3 m cube, one-hot [scene, hand] ``B,N,2``."""
+    xyz = torch.rand(batch, num_scene + num_hand, 3, generator=generator) * 0.3
+    labels = torch.zeros(batch, num_scene + num_hand, 2)
+    labels[:, :num_scene, 0] = 1.0
+    labels[:, num_scene:, 1] = 1.0
+    return xyz, labels
+
+
+def bench_high_level(
+    config: PointNet2Config,
+    batch: int = 1,
+    threads: int = 1,
+    num_scene: int = 1024,
+    num_keypoints: int = 16,
+    repeats: int = 10,
+    train_batches: Sequence[int] = (),
+    training: TrainConfig | None = None,
+) -> dict[str, float]:
+    """Time the high-level network (backbone + dense GMM head) on random 1024 + 16 point inputs.
+
+    Args:
+        config: backbone architecture.
+        batch: batch size of the timed inference forward (eval mode, no grad).
+        threads: torch intra-op threads during the measurement (restored afterwards, as is the global RNG).
+        num_scene: scene points; ``num_keypoints`` hand keypoints are appended (and predicted).
+        repeats: timed repetitions (median reported) after one warm-up call.
+        train_batches: optional batch sizes for which to time a full training step (forward, GMM loss over the
+            paper's five sigmas, backward, AdamW step).
+        training: the optimiser settings to time (the ones ``dexcraft train`` uses for the preset).
+
+    Returns:
+        ``{"ms_per_forward", "params", "batch", "threads", "num_points"}`` plus, per training batch size b,
+        ``"train_samples_per_s_b{b}"``.
+    """
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
+            torch.manual_seed(0)
+            gen = torch.Generator().manual_seed(0)
+            net = DenseGMMNet(PointNet2MSG(config), DenseGMMHead(config.out_dim, num_keypoints))
+            params = sum(p.numel() for p in net.parameters())
+            xyz, labels = _toy_high_level_input(batch, num_scene, num_keypoints, gen)
+            net.eval()
+            times = []
+            with torch.no_grad():
+                net(xyz, labels)
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    net(xyz, labels)
+                    times.append(time.perf_counter() - t0)
+            out = {
+                "ms_per_forward": 1e3 * statistics.median(times),
+                "params": params,
+                "batch": batch,
+                "threads": threads,
+                "num_points": num_scene + num_keypoints,
+            }
+            net.train()
+            opt = make_optimizer(net, training or TrainConfig())
+            for b in train_batches:
+                xyz_t, labels_t = _toy_high_level_input(b, num_scene, num_keypoints, gen)
+                target = torch.rand(b, num_keypoints, 3, generator=gen) * 0.3
+                step_times = []
+                for i in range(max(2, repeats // 3) + 1):
+                    t0 = time.perf_counter()
+                    means, logits = net(xyz_t, labels_t)
+                    loss = high_level_gmm_loss(means, logits, target)
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    opt.step()
+                    if i > 0:  # first step is warm-up (allocator, AdamW state)
+                        step_times.append(time.perf_counter() - t0)
+                out[f"train_samples_per_s_b{b}"] = b / statistics.median(step_times)
+            return out
+    finally:
+        torch.set_num_threads(previous_threads)

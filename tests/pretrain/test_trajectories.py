@@ -16,6 +16,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from dexcraft_pb.io import write_atomic
 from dexcraft_pb.pretrain.dexonomy import GraspRecord, HandQpos, load_dexonomy_grasp
 from dexcraft_pb.pretrain.objects import ProceduralObject
 from dexcraft_pb.pretrain.planner import HandCollisionChecker, PlannerConfig, SE3Planner
@@ -35,7 +36,6 @@ from dexcraft_pb.robots.keypoints import shadow_keypoints
 from dexcraft_pb.robots.shadow_floating import ShadowFloating, couple_targets
 from dexcraft_pb.robots.shadow_model import shadow_joint_limits
 from dexcraft_pb.sim.pose import Pose, quat_xyzw_to_wxyz
-from dexcraft_pb.io import write_atomic
 
 # Measured on this model: the cylinder axis along the root x axis, its centre 3 mm off the palm and level with
 # the proximal phalanges; fingers closed past the surface so the motor torque cap sets the grip.

@@ -31,8 +31,8 @@ from tensordict import TensorDict
 
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.keys import GOAL_HAND_KP
 from dexcraft_pb.io import write_atomic
+from dexcraft_pb.keys import GOAL_HAND_KP
 
 FORMAT = "dexcraft-demos"
 VERSION = 1

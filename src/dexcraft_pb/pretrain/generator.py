@@ -59,6 +59,7 @@ import numpy as np
 
 from dexcraft_pb.demos.dataset import DemoDataset, DemoWriter, Trajectory, read_meta
 from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.io import write_atomic
 from dexcraft_pb.pretrain.dexonomy import GraspFileError, GraspRecord, iter_dexonomy_grasps, load_dexonomy_grasp
 from dexcraft_pb.pretrain.grasp_types import g2d_pretrain_types, grasp_type
 from dexcraft_pb.pretrain.objects import DEFAULT_SCALES, KINDS, ProceduralObject, default_cache_dir, sample_params
@@ -72,7 +73,6 @@ from dexcraft_pb.pretrain.trajectories import (
     object_for_record,
     run_attempt,
 )
-from dexcraft_pb.io import write_atomic
 
 FORMAT = "dexcraft-g2d-pretrain"
 VERSION = 1

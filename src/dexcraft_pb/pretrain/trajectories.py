@@ -75,6 +75,7 @@ from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation, Slerp
 
 from dexcraft_pb import urdf_dir
+from dexcraft_pb.io import write_atomic
 from dexcraft_pb.pretrain.dexonomy import GraspRecord, HandQpos
 from dexcraft_pb.pretrain.objects import PRIMITIVE_KINDS, ProceduralObject
 from dexcraft_pb.pretrain.planner import HandCollisionChecker, PlannerConfig, SE3Planner, path_length
@@ -85,7 +86,6 @@ from dexcraft_pb.robots.shadow_floating import ROOT_TO_PALM, ShadowFloating, cou
 from dexcraft_pb.sim.cameras import DEFAULT_CAMERAS, PointCloudConfig, capture_pointcloud
 from dexcraft_pb.sim.client import make_client
 from dexcraft_pb.sim.pose import Pose
-from dexcraft_pb.io import write_atomic
 
 STAGE_APPROACH, STAGE_GRASP, STAGE_POST = 0, 1, 2
 N_JOINTS = len(SHADOW_JOINT_ORDER)

@@ -10,6 +10,7 @@ import imageio.v3 as iio
 import numpy as np
 import torch
 
+from dexcraft_pb.io import write_atomic
 from dexcraft_pb.robots.joint_orders import LEAP_KEYPOINT_LINKS, SHADOW_KEYPOINT_LINKS
 from dexcraft_pb.robots.keypoints import arm_hand_keypoints, shadow_keypoints, to_world
 from dexcraft_pb.robots.shadow_floating import ShadowFloating
@@ -17,7 +18,6 @@ from dexcraft_pb.robots.xarm6_leap import XArm6Leap
 from dexcraft_pb.sim.client import make_client
 from dexcraft_pb.sim.pose import Pose
 from dexcraft_pb.sim.render import render_rgb
-from dexcraft_pb.io import write_atomic
 
 SHADOW_SHOWCASE_POSE = Pose((-0.25, 0.3, 0.25), (0.0, 0.0, 0.0, 1.0))
 

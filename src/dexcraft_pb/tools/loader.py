@@ -21,8 +21,8 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from dexcraft_pb.sim.pose import Pose
 from dexcraft_pb.io import write_atomic
+from dexcraft_pb.sim.pose import Pose
 from dexcraft_pb.sim.urdf import Robot, robot_to_urdf
 from dexcraft_pb.tools.registry import resolve_spec
 from dexcraft_pb.tools.spec import (

@@ -8,36 +8,19 @@ from pathlib import Path
 
 from dexcraft_pb.errors import DexcraftError
 
-# The laptop training budget per level, one core and a 100-demo set: low about 60 min (~315 samples/s), high about
-# 80 min (~54 samples/s). Pliers, 100 episodes: 4% success at 3000 / 2500 steps, 22% at 9000 / 8000, 30% at
-# 18000 / 8000 (the low level's loss was still falling at 9000) and 40% at 18000 / 16000, where the high level's
-# held-out sub-goal error drops (spray bottle align stage 6.1 -> 4.7 cm; `dexcraft eval-subgoals`).
-DEFAULT_STEPS = {"low": 18000, "high": 16000}
-DEFAULT_BATCH = {"low": 64, "high": 16}
-
 
 def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
+    from learning.train.run import train_level
+
     torch.set_num_threads(args.threads)
-    if args.level == "low":
-        from learning.train.low_level import train_low_level
-
-        summary = train_low_level(args.task, args.demos, args.out, preset=args.config,
-                                  steps=args.steps or DEFAULT_STEPS["low"],
-                                  batch_size=args.batch_size or DEFAULT_BATCH["low"], seed=args.seed,
-                                  progress=not args.json, goal_noise=args.goal_noise,
-                                  goal_rotation_noise_deg=args.goal_rotation_noise,
-                                  goal_noise_min_stage=args.goal_noise_stage, scene_points=args.scene_points,
-                                  object_share=args.object_share)
-    else:
-        from learning.train.high_level import train_high_level
-
-        summary = train_high_level(args.task, args.demos, args.out, preset=args.config,
-                                   steps=args.steps or DEFAULT_STEPS["high"],
-                                   batch_size=args.batch_size or DEFAULT_BATCH["high"], seed=args.seed,
-                                   progress=not args.json, scene_points=args.scene_points,
-                                   object_share=args.object_share)
+    overrides = {"scene_points": args.scene_points, "object_share": args.object_share,
+                 "goal_noise": args.goal_noise, "goal_rotation_noise_deg": args.goal_rotation_noise,
+                 "goal_noise_min_stage": args.goal_noise_stage}
+    summary = train_level(args.task, args.demos, args.out, args.level, method=args.method, preset=args.config,
+                          steps=args.steps, batch_size=args.batch_size, seed=args.seed, progress=not args.json,
+                          overrides=overrides)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -47,29 +30,32 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from learning.checkpoints import checkpoint_path, has_checkpoint
     from learning.eval.rollout import evaluate
-    from learning.policies.hierarchical import HierarchicalFactory
+    from learning.policies.registry import DEFAULT_METHOD, ActOptions, get_method
 
     run = Path(args.run)
-    for level in ("low",) + (() if args.oracle else ("high",)):
-        if not (run / level / "checkpoints" / "last.pt").is_file():
-            raise DexcraftError(f"{run}: no trained {level} level (expected {run / level}/checkpoints/last.pt)")
-    if args.execute_steps is not None:
-        from learning.train.low_level import load_low_level
-
-        n_action = load_low_level(run / "low", task=args.task).config.network.n_action_steps
+    if args.oracle and args.method not in (DEFAULT_METHOD, "oracle"):
+        raise DexcraftError(f"--oracle replaces the high level with demo sub-goals; it does not apply to "
+                            f"--method {args.method}")
+    method = get_method("oracle" if args.oracle else args.method)
+    for level in method.needed_levels():
+        if not has_checkpoint(run / level):
+            raise DexcraftError(f"{run}: no trained {level} level (expected {checkpoint_path(run / level)})")
+    if args.execute_steps is not None and "low" in method.levels:
+        n_action = method.levels["low"].from_run(run / "low", task=args.task).config.network.n_action_steps
         if args.execute_steps > n_action:
             raise DexcraftError(f"--execute-steps {args.execute_steps}: the low level executes at most "
                                 f"n_action = {n_action} actions per chunk")
-    factory = HierarchicalFactory(str(run), args.task, subgoal_filter=args.subgoal_filter,
-                                  oracle_demos=args.oracle, seed=args.seed, subgoal_mode=args.subgoal == "mode",
-                                  execute_steps=args.execute_steps)
+    options = ActOptions(seed=args.seed, subgoal_filter=args.subgoal_filter, subgoal_mode=args.subgoal == "mode",
+                         execute_steps=args.execute_steps, demos=args.oracle)
+    factory = method.actor(str(run), args.task, options)
     # an oracle run gets its own default folder, so it never overwrites the policy's own evaluation
     out = Path(args.out) if args.out else run / f"eval_{args.task}{'_oracle' if args.oracle else ''}"
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
-                    meta={"run": str(run), "subgoal_filter": args.subgoal_filter, "subgoal": args.subgoal,
-                          "oracle": args.oracle, "execute_steps": args.execute_steps})
+                    meta={"run": str(run), "method": method.name, "subgoal_filter": args.subgoal_filter,
+                          "subgoal": args.subgoal, "oracle": args.oracle, "execute_steps": args.execute_steps})
     agg = info["aggregated"]
     if args.json:
         print(json.dumps({"task": args.task, "eval_info": str(out / "eval_info.json"), **agg}))
@@ -88,16 +74,18 @@ def cmd_eval(args: argparse.Namespace) -> int:
 def cmd_eval_subgoals(args: argparse.Namespace) -> int:
     import torch
 
+    from learning.checkpoints import checkpoint_path, has_checkpoint
+    from learning.data.demos import open_demos
+    from learning.data.keys import HIGH_FRAME_KEYS
     from learning.eval.subgoal_error import subgoal_errors
-    from learning.train.high_level import HIGH_KEYS, load_high_level
-    from learning.train.low_level import open_demos
+    from learning.policies.dense_gmm import SubgoalPolicy
 
     torch.set_num_threads(args.threads)
     run = Path(args.run)
-    if not (run / "high" / "checkpoints" / "last.pt").is_file():
-        raise DexcraftError(f"{run}: no trained high level (expected {run / 'high'}/checkpoints/last.pt)")
-    policy = load_high_level(run / "high", task=args.task)
-    dataset = open_demos(args.demos, args.task, required_keys=HIGH_KEYS)
+    if not has_checkpoint(run / "high"):
+        raise DexcraftError(f"{run}: no trained high level (expected {checkpoint_path(run / 'high')})")
+    policy = SubgoalPolicy.from_run(run / "high", task=args.task)
+    dataset = open_demos(args.demos, args.task, required_keys=HIGH_FRAME_KEYS)
     figures = subgoal_errors(policy, dataset, stride=args.stride, mode=args.subgoal == "mode", seed=args.seed)
     if args.json:
         print(json.dumps({"task": args.task, "run": str(run), "demos": str(args.demos), **figures}))
@@ -127,9 +115,9 @@ def cmd_bench_policy(args: argparse.Namespace) -> int:
 def cmd_bench_train(args: argparse.Namespace) -> int:
     from learning.bench import bench_train
 
-    low_batch = args.batch_size or DEFAULT_BATCH["low"]
-    high_batch = args.high_batch_size or DEFAULT_BATCH["high"]
-    figures = bench_train(args.config, low_batch_size=low_batch, high_batch_size=high_batch, threads=args.threads)
+    figures = bench_train(args.config, low_batch_size=args.batch_size, high_batch_size=args.high_batch_size,
+                          threads=args.threads)
+    low_batch, high_batch = figures["batch_size"], figures["high_batch_size"]
     if args.json:
         print(json.dumps(figures))
     else:

@@ -15,8 +15,8 @@ from typing import NoReturn
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES
 from dexcraft_pb.errors import DexcraftError
 from learning.cli import learn, sim
-from learning.cli.learn import DEFAULT_BATCH, DEFAULT_STEPS
 from learning.cli.quickstart import cmd_quickstart
+from learning.policies.registry import DEFAULT_METHOD, method_names
 
 # The six DexCraft tasks (paper order); kept here so parsing does not import the simulator.
 TASK_NAMES = ("spray_bottle", "lighter", "dispenser", "pliers", "stapler", "pen")
@@ -167,35 +167,39 @@ def build_parser() -> Parser:
                            description="Train one level of the hierarchical policy; rerunning the same command "
                                        "resumes from the last checkpoint.")
     train.add_argument("level", choices=("high", "low"), help="high: dense-GMM sub-goals; low: goal diffusion")
+    train.add_argument("--method", choices=method_names(), default=DEFAULT_METHOD,
+                       help="the method whose level to train (default: %(default)s)")
     train.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     train.add_argument("--demos", required=True, help="demo dataset folder")
     train.add_argument("--config", choices=("laptop", "paper"), default="laptop",
                        help="laptop: sized for 2 CPU cores; paper: the paper's hyperparameters")
     train.add_argument("--out", required=True, help="run folder (e.g. runs/pen/low)")
     train.add_argument("--steps", type=_positive,
-                       help=f"optimizer steps (default: {DEFAULT_STEPS['low']} low / {DEFAULT_STEPS['high']} high)")
+                       help="optimizer steps (default: the --config preset's; laptop 18000 low / 16000 high)")
     train.add_argument("--batch-size", type=_positive,
-                       help=f"default {DEFAULT_BATCH['low']} (low) / {DEFAULT_BATCH['high']} (high)")
-    train.add_argument("--goal-noise", type=_non_negative, default=0.0, metavar="M",
+                       help="samples per step (default: the --config preset's; laptop 64 low / 16 high)")
+    train.add_argument("--goal-noise", type=_non_negative, metavar="M",
                        help="low level: std of a random shift of the training sub-goal, m (default: 0)")
-    train.add_argument("--goal-rotation-noise", type=_non_negative, default=0.0, metavar="DEG",
+    train.add_argument("--goal-rotation-noise", type=_non_negative, metavar="DEG",
                        help="low level: std of a random rotation of the training sub-goal, deg (default: 0)")
-    train.add_argument("--goal-noise-stage", type=int, choices=(0, 1, 2), default=0,
+    train.add_argument("--goal-noise-stage", type=int, choices=(0, 1, 2),
                        help="low level: perturb only sub-goals of this stage and later (0 grasp, 1 align, "
-                            "2 trigger; default: %(default)s)")
+                            "2 trigger; default: 0)")
     train.add_argument("--scene-points", type=_scene_points, metavar="N",
                        help="scene points the policy sees per observation, a random subset of the cloud; 0: all "
                             "of it (default: the config's, laptop 512 high / 256 low, paper all)")
-    train.add_argument("--object-share", type=_share, default=0.0, metavar="F",
+    train.add_argument("--object-share", type=_share, metavar="F",
                        help="share of those scene points reserved for object points, so a small tool is not "
-                            "lost among hand points (default: %(default)s, a uniform subset)")
+                            "lost among hand points (default: 0, a uniform subset)")
     train.add_argument("--seed", type=int, default=0, help="seed of weights, batches and noise (default: %(default)s)")
     train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
     _json_flag(train)
     train.set_defaults(func=learn.cmd_train)
 
-    evaluate = sub.add_parser("eval", help="evaluate a trained hierarchical policy on seeded episodes")
-    evaluate.add_argument("--run", required=True, help="run folder holding high/ and low/")
+    evaluate = sub.add_parser("eval", help="evaluate a trained method on seeded episodes")
+    evaluate.add_argument("--method", choices=method_names(), default=DEFAULT_METHOD,
+                          help="the method the run was trained as (default: %(default)s)")
+    evaluate.add_argument("--run", required=True, help="run folder holding the method's levels (high/ and low/)")
     evaluate.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     evaluate.add_argument("--episodes", type=_positive, default=100, help="episodes (default: %(default)s)")
     evaluate.add_argument("--workers", type=_positive, default=1, help="worker processes (default: %(default)s)")
@@ -204,7 +208,9 @@ def build_parser() -> Parser:
     evaluate.add_argument("--subgoal", choices=("sample", "mode"), default="sample",
                           help="sub-goal from a sampled GMM anchor (the paper) or the most likely one "
                                "(default: %(default)s)")
-    evaluate.add_argument("--oracle", help="demo folder: use its ground-truth sub-goals (same seeds)")
+    evaluate.add_argument("--oracle", metavar="DEMOS",
+                          help="demo folder: the oracle method, its ground-truth sub-goals (same seeds) instead "
+                               "of the high level")
     evaluate.add_argument("--execute-steps", type=_positive, metavar="K",
                           help="actions executed per chunk before the next sub-goal and chunk, 1..n_action "
                                "(default: the low level's n_action, 4)")
@@ -261,9 +267,9 @@ def build_parser() -> Parser:
     train_b = bench.add_parser("train", help="training samples per second of both levels")
     train_b.add_argument("--config", choices=("laptop", "paper"), default="laptop")
     train_b.add_argument("--batch-size", type=_positive,
-                         help=f"low-level batch (default: {DEFAULT_BATCH['low']}, as in training)")
+                         help="low-level batch (default: the preset's, as in training; laptop 64)")
     train_b.add_argument("--high-batch-size", type=_positive,
-                         help=f"high-level batch (default: {DEFAULT_BATCH['high']}, as in training)")
+                         help="high-level batch (default: the preset's, as in training; laptop 16)")
     train_b.add_argument("--threads", type=_positive, default=1)
     _json_flag(train_b)
     train_b.set_defaults(func=learn.cmd_bench_train)

@@ -57,9 +57,8 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     from dexcraft_pb.experts import expert_for
     from dexcraft_pb.robots.showcase import robot_showcase
     from learning.eval.rollout import evaluate
-    from learning.policies.hierarchical import HierarchicalFactory
-    from learning.train.high_level import train_high_level
-    from learning.train.low_level import train_low_level
+    from learning.policies.registry import DEFAULT_METHOD, ActOptions, get_method
+    from learning.train.run import train_level
 
     torch.set_num_threads(1)  # two threads collapse when the cores are shared; evaluation uses two processes
     budget = (QuickstartBudget(source_demos=2, augmented_demos=2, low_steps=20, low_batch=4, high_steps=10,
@@ -98,10 +97,11 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
     t = time.perf_counter()
     run = out / "run"
-    low = train_low_level(task, train_demos, run / "low", steps=budget.low_steps, batch_size=budget.low_batch)
+    low = train_level(task, train_demos, run / "low", "low", steps=budget.low_steps, batch_size=budget.low_batch)
     timings["training_low_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    high = train_high_level(task, train_demos, run / "high", steps=budget.high_steps, batch_size=budget.high_batch)
+    high = train_level(task, train_demos, run / "high", "high", steps=budget.high_steps,
+                       batch_size=budget.high_batch)
     timings["training_high_s"] = time.perf_counter() - t
     timings["training_s"] = timings["training_low_s"] + timings["training_high_s"]
     print(f"[4/6] trained low ({budget.low_steps} steps, loss {low['final_loss']:.3g}) and high "
@@ -109,7 +109,8 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
     t = time.perf_counter()
     eval_dir = run / f"eval_{task}"
-    info = evaluate(task, HierarchicalFactory(str(run), task), budget.eval_episodes, seed=100_000, workers=2,
+    factory = get_method(DEFAULT_METHOD).actor(str(run), task, ActOptions())
+    info = evaluate(task, factory, budget.eval_episodes, seed=100_000, workers=2,
                     out_dir=eval_dir, n_videos=2, obs_mode="pointcloud", meta={"run": str(run)},
                     max_episode_steps=60 if args.fast else None)
     timings["evaluation_s"] = time.perf_counter() - t

@@ -15,7 +15,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
 
 from dexcraft_pb.demos.dataset import DemoDataset
-from learning.data.keys import ACTION, EPISODE, GOAL_HAND_KP, IS_PAD, OBS, STATE_KEYS, STEP
+from learning.data.keys import ACTION, EPISODE, GOAL_HAND_KP, IS_PAD, LOW_OBS_KEYS, OBS, POLICY_STATE_KEYS, STAGE, STEP
 
 
 def pad_trajectory(td: TensorDict, n_obs: int, horizon: int) -> TensorDict:
@@ -35,8 +35,8 @@ def pad_trajectory(td: TensorDict, n_obs: int, horizon: int) -> TensorDict:
 
 
 def state_vector(td: TensorDict) -> torch.Tensor:
-    """(..., 73) robot state: qpos, qvel, prev_target, eef_pose."""
-    return torch.cat([td[key].to(torch.float32) for key in STATE_KEYS], dim=-1)
+    """(..., POLICY_STATE_DIM) robot state: the ``POLICY_STATE_KEYS`` concatenated."""
+    return torch.cat([td[key].to(torch.float32) for key in POLICY_STATE_KEYS], dim=-1)
 
 
 class DemoWindows:
@@ -51,11 +51,11 @@ class DemoWindows:
     """
 
     def __init__(self, dataset: DemoDataset, n_obs: int = 2, horizon: int = 16, batch_size: int = 32,
-                 obs_keys: tuple[str, ...] = ("pointcloud", "point_labels", "hand_kp", *STATE_KEYS)) -> None:
+                 obs_keys: tuple[str, ...] = LOW_OBS_KEYS) -> None:
         if horizon < n_obs:
             raise ValueError(f"horizon ({horizon}) must be at least n_obs ({n_obs})")
         self.n_obs, self.horizon, self.batch_size = n_obs, horizon, batch_size
-        keep = (*obs_keys, ACTION, GOAL_HAND_KP, EPISODE, STEP, "stage")
+        keep = (*obs_keys, ACTION, GOAL_HAND_KP, EPISODE, STEP, STAGE)
         trajectories = [pad_trajectory(td.select(*keep), n_obs, horizon) for td in dataset]
         data = torch.cat(trajectories, dim=0)
         self.data = data
@@ -80,5 +80,5 @@ class DemoWindows:
             ACTION: windows[ACTION].to(torch.float32),
             GOAL_HAND_KP: current[GOAL_HAND_KP].to(torch.float32),
             IS_PAD: windows[IS_PAD],
-            "stage": current["stage"],
+            STAGE: current[STAGE],
         }, batch_size=[self.batch_size])

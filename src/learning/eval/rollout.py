@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from dexcraft_pb.registration import make
 from dexcraft_pb.io import write_atomic
+from dexcraft_pb.registration import make
 
 PolicyFactory = Callable[[Any], Any]
 

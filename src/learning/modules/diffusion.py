@@ -14,19 +14,12 @@ Conventions:
 
 from __future__ import annotations
 
-import functools
-import statistics
-import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import torch
 from diffusers import DDIMScheduler, DDPMScheduler
-from diffusers.optimization import get_cosine_schedule_with_warmup
 from torch import Tensor, nn
 from torch.nn import functional
-from torch.optim.lr_scheduler import LambdaLR
-from torch.optim.swa_utils import AveragedModel
 
 from learning.modules.act3d_encoder import Act3DEncoder, Act3DEncoderConfig
 from learning.modules.unet1d import ConditionalUnet1D
@@ -34,16 +27,12 @@ from learning.modules.unet1d import ConditionalUnet1D
 __all__ = [
     "GoalConditionedDiffusion",
     "GoalDiffusionConfig",
-    "bench_low_level",
-    "ema_decay",
-    "make_ema",
-    "make_optimizer_and_scheduler",
 ]
 
 
 @dataclass
 class GoalDiffusionConfig:
-    """Everything that defines the low-level policy network, its noise schedule and its optimiser.
+    """Everything that defines the low-level policy network and its noise schedule.
 
     Field defaults are the paper's values (appendix B.2, Table ``low_level_hparams``); use :meth:`paper` or
     :meth:`laptop` rather than the bare constructor.
@@ -68,8 +57,6 @@ class GoalDiffusionConfig:
             epsilon prediction the first clean-chunk estimate divides the noise error by
             ``sqrt(alpha_bar) = 5e-4`` and is mere clipping. Measured on a memorised window (1500 steps,
             32 samples): mean abs error 0.017 leading, 0.026 trailing, 0.057 linspace.
-        lr, betas, weight_decay, warmup_steps: AdamW and the cosine learning-rate schedule.
-        ema_power, ema_inv_gamma, ema_max_decay: EMA decay warm-up (see :func:`ema_decay`).
     """
 
     action_dim: int = 22
@@ -87,13 +74,6 @@ class GoalDiffusionConfig:
     clip_sample: bool = True
     prediction_type: str = "epsilon"
     timestep_spacing: str = "leading"
-    lr: float = 1e-4
-    betas: tuple[float, float] = (0.95, 0.999)
-    weight_decay: float = 1e-6
-    warmup_steps: int = 500
-    ema_power: float = 0.75
-    ema_inv_gamma: float = 1.0
-    ema_max_decay: float = 0.9999
 
     @classmethod
     def paper(
@@ -125,7 +105,7 @@ class GoalDiffusionConfig:
     ) -> GoalDiffusionConfig:
         """CPU-sized low level; everything but the network sizes is the paper's.
 
-        Chosen by measuring candidates with :func:`bench_low_level` on a 2-core x86-64 laptop-class machine
+        Chosen by measuring candidates with ``learning.bench.bench_low_level`` on a 2-core x86-64 laptop-class machine
         (torch 2.13 CPU, AVX-512): one thread, batch 1, 1024 scene points, 16 keypoints, 2 observation steps,
         horizon 16, 10 DDIM steps; encoder once per chunk. Best of 4 interleaved rounds, each a median of 7
         calls (the machine was shared, so medians ran up to 2x higher). Training: batch 32, one thread.
@@ -163,10 +143,7 @@ class GoalDiffusionConfig:
             out_dim=64,
             state_mlp_dims=(64, 64),
         )
-        # lr 1e-3 instead of the paper's 1e-4: a 1.8 M-parameter network on a CPU budget of a few thousand steps.
-        # Measured on pliers (100 demos, batch 64, 256 scene points): diffusion loss 0.0052 vs 0.0094 after 900
-        # steps.
-        return cls(action_dim=action_dim, encoder=encoder, down_dims=(64, 128), prediction_type="sample", lr=1e-3)
+        return cls(action_dim=action_dim, encoder=encoder, down_dims=(64, 128), prediction_type="sample")
 
     def __post_init__(self) -> None:
         if self.prediction_type not in ("epsilon", "sample", "v_prediction"):
@@ -304,164 +281,3 @@ class GoalConditionedDiffusion(nn.Module):
                 prediction = self.unet.denoise(x, t, cond_film)
                 x = self.sampler.step(prediction, t, x, generator=generator).prev_sample
         return x.clone()
-
-
-# ------------------------------------------------------------------------------------------------------------
-# EMA
-#
-# torch.optim.swa_utils.AveragedModel is used rather than diffusers' EMAModel: it is part of torch itself (no
-# API drift between diffusers releases, whose EMAModel signature has changed more than once), it holds a
-# complete, runnable copy of the module (``ema.module.sample_actions(...)`` works directly and its buffers
-# follow the live model), and its state_dict goes into a checkpoint like any module's.
-# ------------------------------------------------------------------------------------------------------------
-
-
-def ema_decay(step: int, power: float = 0.75, inv_gamma: float = 1.0, max_decay: float = 0.9999) -> float:
-    """Power warm-up EMA decay ``1 - (1 + step / inv_gamma) ** -power``, clamped to ``[0, max_decay]``.
-
-    Early in training the average follows the weights closely (decay 0.41 at step 1, 0.97 at step 100 for
-    power 0.75) and only approaches ``max_decay`` after about 2e5 updates.
-    """
-    if step <= 0:
-        return 0.0
-    return min(max_decay, max(0.0, 1.0 - (1.0 + step / inv_gamma) ** -power))
-
-
-def _ema_update(
-    averaged: Sequence[Tensor],
-    current: Sequence[Tensor],
-    num_averaged: Tensor | int,
-    *,
-    power: float,
-    inv_gamma: float,
-    max_decay: float,
-) -> None:
-    """``multi_avg_fn`` for AveragedModel: ``avg <- decay * avg + (1 - decay) * current`` in place."""
-    weight = 1.0 - ema_decay(int(num_averaged), power, inv_gamma, max_decay)
-    for avg, cur in zip(averaged, current, strict=True):
-        avg.lerp_(cur, weight)
-
-
-def make_ema(model: nn.Module, config: GoalDiffusionConfig) -> AveragedModel:
-    """EMA copy of ``model``; call ``ema.update_parameters(model)`` after every optimiser step.
-
-    The first call copies the weights; the n-th later call averages with ``ema_decay(n)``.
-    """
-    update = functools.partial(
-        _ema_update, power=config.ema_power, inv_gamma=config.ema_inv_gamma, max_decay=config.ema_max_decay
-    )
-    return AveragedModel(model, multi_avg_fn=update)
-
-
-def make_optimizer_and_scheduler(
-    model: nn.Module, config: GoalDiffusionConfig, total_steps: int
-) -> tuple[torch.optim.AdamW, LambdaLR]:
-    """AdamW over all parameters, cosine schedule with linear warm-up (``scheduler.step()`` per batch)."""
-    params = list(model.parameters())
-    # The fused kernel updates all ~150 tensors in one call: ~4x faster than the per-tensor loop on CPU.
-    fused = all(p.device.type in ("cpu", "cuda") for p in params)
-    optimizer = torch.optim.AdamW(
-        params, lr=config.lr, betas=config.betas, weight_decay=config.weight_decay, fused=fused
-    )
-    scheduler = get_cosine_schedule_with_warmup(
-        optimizer, num_warmup_steps=min(config.warmup_steps, total_steps), num_training_steps=total_steps
-    )
-    return optimizer, scheduler
-
-
-# ------------------------------------------------------------------------------------------------------------
-# Benchmark
-# ------------------------------------------------------------------------------------------------------------
-
-
-def _synthetic_batch(
-    config: GoalDiffusionConfig, batch: int, num_points: int, seed: int
-) -> dict[str, Tensor]:
-    """Random inputs of the right shapes and plausible metric ranges (a 0.5 m workspace)."""
-    g = torch.Generator().manual_seed(seed)
-    c, To = config.encoder, config.n_obs_steps
-    out = {
-        "pointcloud": torch.rand(batch, To, num_points, 3, generator=g) * 0.5,
-        "hand_kp": torch.rand(batch, To, c.num_keypoints, 3, generator=g) * 0.5,
-        "goal_hand_kp": torch.rand(batch, c.num_keypoints, 3, generator=g) * 0.5,
-        "state": torch.randn(batch, To, c.state_dim, generator=g),
-    }
-    if c.point_feature_dim:
-        out["point_features"] = torch.rand(batch, To, num_points, c.point_feature_dim, generator=g)
-    return out
-
-
-def _median_ms(fn: Callable[[], object], repeats: int, warmup: int) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times)
-
-
-def bench_low_level(
-    config: GoalDiffusionConfig,
-    threads: int = 1,
-    num_points: int = 1024,
-    repeats: int = 10,
-    train_batch_size: int = 0,
-    train_repeats: int = 5,
-    seed: int = 0,
-) -> dict[str, float]:
-    """Time one low-level policy call on this CPU (medians over ``repeats``, after warm-up).
-
-    Args:
-        config: network to build (random weights).
-        threads: torch intra-op threads during the measurement (restored afterwards).
-        num_points: scene points per observation step.
-        repeats: timed repetitions per figure.
-        train_batch_size: when > 0, also time training steps (loss, backward, AdamW step) at this batch size.
-        train_repeats: timed training steps.
-        seed: seed of the weights and inputs.
-
-    Returns:
-        ``params`` (total), ``encoder_params``, ``unet_params``, ``encoder_ms`` (batch 1, To steps),
-        ``unet_ms`` (one denoising pass, condition term precomputed), ``chunk_ms`` (encoder once + all DDIM
-        steps, batch 1), ``threads``, and with training ``train_step_ms`` and ``train_samples_per_s``.
-    """
-    previous_threads = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        with torch.random.fork_rng():  # seeded weights without disturbing the caller's global RNG
-            torch.manual_seed(seed)
-            model = GoalConditionedDiffusion(config).eval()
-        obs = _synthetic_batch(config, 1, num_points, seed)
-        gen = torch.Generator().manual_seed(seed)
-        with torch.no_grad():
-            cond_film = model.unet.condition_film(model.encode(**obs))
-            x = torch.randn(1, config.horizon, config.action_dim)
-            t = torch.tensor([config.num_train_timesteps - 1])
-            result: dict[str, float] = {
-                "params": float(sum(p.numel() for p in model.parameters())),
-                "encoder_params": float(sum(p.numel() for p in model.encoder.parameters())),
-                "unet_params": float(sum(p.numel() for p in model.unet.parameters())),
-                "threads": float(threads),
-                "encoder_ms": _median_ms(lambda: model.encode(**obs), repeats, 2),
-                "unet_ms": _median_ms(lambda: model.unet.denoise(x, t, cond_film), repeats, 2),
-                "chunk_ms": _median_ms(lambda: model.sample_actions(**obs, generator=gen), repeats, 2),
-            }
-        if train_batch_size > 0:
-            model.train()
-            batch = _synthetic_batch(config, train_batch_size, num_points, seed + 1)
-            action = torch.rand(train_batch_size, config.horizon, config.action_dim, generator=gen) * 2 - 1
-            optimizer, _ = make_optimizer_and_scheduler(model, config, total_steps=1000)
-
-            def train_step() -> None:
-                optimizer.zero_grad(set_to_none=True)
-                model.compute_loss(action, **batch, generator=gen).backward()
-                optimizer.step()
-
-            step_ms = _median_ms(train_step, train_repeats, 1)
-            result["train_step_ms"] = step_ms
-            result["train_samples_per_s"] = train_batch_size / (step_ms / 1e3)
-        return result
-    finally:
-        torch.set_num_threads(previous_threads)

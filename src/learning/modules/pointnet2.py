@@ -15,15 +15,11 @@ type label (`PointNet2Config.in_features` = 2), and a dense per-point GMM head (
 
 from __future__ import annotations
 
-import statistics
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
-
-from learning.modules.dense_gmm import DenseGMMHead, DenseGMMNet
 
 __all__ = [
     "FeaturePropagation",
@@ -33,7 +29,6 @@ __all__ = [
     "SharedMLP",
     "ball_query",
     "ball_query_from_sq_distances",
-    "bench_high_level",
     "farthest_point_sample",
     "index_points",
     "three_nn_interpolate",
@@ -414,8 +409,8 @@ class PointNet2Config:
         128, 128, 64 and a 64-wide head; neighbour offsets are divided by the radius (`normalize_offsets`).
         176 k parameters with the 16-keypoint GMM head.
 
-        Candidates timed by `bench_high_level` on a 2-core laptop CPU (torch 2.13), 1 thread, 1024 scene
-        points + 16 hand keypoints, one-hot labels; best of 3 interleaved rounds (another job shared the
+        Candidates timed by ``learning.bench.bench_high_level`` on a 2-core laptop CPU (torch 2.13), 1 thread, 1024
+        scene points + 16 hand keypoints, one-hot labels; best of 3 interleaved rounds (another job shared the
         machine, medians ran up to 2x slower); training = forward, 5-sigma GMM loss, backward, AdamW step:
 
         =====================================================  ======  ============  ================
@@ -509,90 +504,3 @@ class PointNet2MSG(nn.Module):
             skip = feats[fine] if (fine > 0 or self.config.skip_input_features) else None
             h = layer(xyzs[fine], xyzs[fine + 1], skip, h)
         return self.head(h)
-
-
-# ----------------------------------------------------------------------------------------------------
-# Benchmark
-# ----------------------------------------------------------------------------------------------------
-def _toy_high_level_input(
-    batch: int, num_scene: int, num_hand: int, generator: torch.Generator
-) -> tuple[Tensor, Tensor]:
-    """Random tabletop-sized input: ``xyz`` ``B,N,3`` in a 0.3 m cube, one-hot [scene, hand] ``B,N,2``."""
-    xyz = torch.rand(batch, num_scene + num_hand, 3, generator=generator) * 0.3
-    labels = torch.zeros(batch, num_scene + num_hand, 2)
-    labels[:, :num_scene, 0] = 1.0
-    labels[:, num_scene:, 1] = 1.0
-    return xyz, labels
-
-
-def bench_high_level(
-    config: PointNet2Config,
-    batch: int = 1,
-    threads: int = 1,
-    num_scene: int = 1024,
-    num_keypoints: int = 16,
-    repeats: int = 10,
-    train_batches: Sequence[int] = (),
-) -> dict[str, float]:
-    """Time the high-level network (backbone + dense GMM head) on random 1024 + 16 point inputs.
-
-    Args:
-        config: backbone architecture.
-        batch: batch size of the timed inference forward (eval mode, no grad).
-        threads: torch intra-op threads during the measurement (restored afterwards, as is the global RNG).
-        num_scene: scene points; ``num_keypoints`` hand keypoints are appended (and predicted).
-        repeats: timed repetitions (median reported) after one warm-up call.
-        train_batches: optional batch sizes for which to time a full training step (forward, GMM loss over the
-            paper's five sigmas, backward, AdamW step).
-
-    Returns:
-        ``{"ms_per_forward", "params", "batch", "threads", "num_points"}`` plus, per training batch size b,
-        ``"train_samples_per_s_b{b}"``.
-    """
-    # Imported here, not at module level: objectives import the modules, and only this benchmark needs the
-    # loss (to time a real training step).
-    from learning.objectives.gmm_nll import high_level_gmm_loss
-
-    previous_threads = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
-            torch.manual_seed(0)
-            gen = torch.Generator().manual_seed(0)
-            net = DenseGMMNet(PointNet2MSG(config), DenseGMMHead(config.out_dim, num_keypoints))
-            params = sum(p.numel() for p in net.parameters())
-            xyz, labels = _toy_high_level_input(batch, num_scene, num_keypoints, gen)
-            net.eval()
-            times = []
-            with torch.no_grad():
-                net(xyz, labels)
-                for _ in range(repeats):
-                    t0 = time.perf_counter()
-                    net(xyz, labels)
-                    times.append(time.perf_counter() - t0)
-            out = {
-                "ms_per_forward": 1e3 * statistics.median(times),
-                "params": params,
-                "batch": batch,
-                "threads": threads,
-                "num_points": num_scene + num_keypoints,
-            }
-            net.train()
-            opt = torch.optim.AdamW(net.parameters(), lr=3e-4)
-            for b in train_batches:
-                xyz_t, labels_t = _toy_high_level_input(b, num_scene, num_keypoints, gen)
-                target = torch.rand(b, num_keypoints, 3, generator=gen) * 0.3
-                step_times = []
-                for i in range(max(2, repeats // 3) + 1):
-                    t0 = time.perf_counter()
-                    means, logits = net(xyz_t, labels_t)
-                    loss = high_level_gmm_loss(means, logits, target)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
-                    if i > 0:  # first step is warm-up (allocator, AdamW state)
-                        step_times.append(time.perf_counter() - t0)
-                out[f"train_samples_per_s_b{b}"] = b / statistics.median(step_times)
-            return out
-    finally:
-        torch.set_num_threads(previous_threads)

@@ -1,5 +1,7 @@
 """The hierarchical policy at rollout time: a new sub-goal each action chunk, then the low level's chunk.
 
+Shared by the hierarchical methods (``hp_scratch``, ``oracle``): they differ in where the levels come from.
+
 Both levels run at the same rate (the paper's inference): every ``n_action`` steps the high level predicts a
 16-keypoint sub-goal from the current observation, the low level samples an action chunk conditioned on it
 and the last ``n_obs`` observations, and the first ``n_action`` actions are executed.
@@ -26,10 +28,9 @@ import torch
 from filterpy.kalman import KalmanFilter
 from tensordict import TensorDict
 
+from learning.data.keys import LOW_OBS_KEYS
 from learning.policies.dense_gmm import SubgoalPolicy
 from learning.policies.goal_diffusion import GoalDiffusionPolicy
-
-WINDOW_KEYS = ("pointcloud", "point_labels", "hand_kp", "qpos", "qvel", "prev_target", "eef_pose")
 
 
 class SubgoalKalman:
@@ -124,63 +125,8 @@ class HierarchicalPolicy:
         if not self.queue:
             self.subgoal = self._subgoal(obs, info)
             window = TensorDict({key: torch.as_tensor(np.stack([o[key] for o in self.history]))[None]
-                                 for key in WINDOW_KEYS}, batch_size=[1])
+                                 for key in LOW_OBS_KEYS}, batch_size=[1])
             goal = torch.as_tensor(self.subgoal, dtype=torch.float32)[None]
             chunk = self.low.predict_chunk(window, goal, generator=self.generator)[0].numpy()
             self.queue = list(chunk[:self.execute_steps].astype(np.float64))
         return self.queue.pop(0)
-
-
-class HierarchicalFactory:
-    """Picklable policy factory for ``learning.eval.rollout.evaluate``: loads the run in each worker."""
-
-    def __init__(self, run: str, task: str, subgoal_filter: str | None = None, oracle_demos: str | None = None,
-                 seed: int = 0, subgoal_mode: bool = False, execute_steps: int | None = None) -> None:
-        self.run, self.task, self.subgoal_filter = run, task, subgoal_filter
-        self.oracle_demos, self.seed, self.subgoal_mode = oracle_demos, seed, subgoal_mode
-        self.execute_steps = execute_steps
-
-    def __call__(self, env: Any) -> Any:
-        from pathlib import Path
-
-        from learning.train.high_level import load_high_level
-        from learning.train.low_level import load_low_level
-
-        torch.set_num_threads(1)
-        low = load_low_level(Path(self.run) / "low", task=self.task)
-        if self.oracle_demos is not None:
-            return OraclePolicy(low, self.oracle_demos, env, execute_steps=self.execute_steps)
-        high = load_high_level(Path(self.run) / "high", task=self.task)
-        return HierarchicalPolicy(low, high, subgoal_filter=self.subgoal_filter, seed=self.seed,
-                                  subgoal_mode=self.subgoal_mode, execute_steps=self.execute_steps)
-
-
-class OraclePolicy:
-    """The hierarchical policy fed the ground-truth sub-goals of the demo recorded from the same seed."""
-
-    def __init__(self, low: GoalDiffusionPolicy, demos: str, env: Any, execute_steps: int | None = None) -> None:
-        from dexcraft_pb.demos.dataset import DemoDataset, subgoal_rule
-        from dexcraft_pb.demos.subgoals import stage_end_frames
-
-        self.low, self.env, self.execute_steps = low, env, execute_steps
-        dataset = DemoDataset(demos)
-        self.by_seed = {}
-        for index, seed in enumerate(dataset.meta["seeds"]):
-            td = dataset.trajectory(index)
-            frames = stage_end_frames(td["stage"].numpy(), subgoal_rule(dataset.meta), td["tool_pose"].numpy(),
-                                      td["goal_pose"].numpy())
-            self.by_seed[int(seed)] = td["hand_kp"].numpy()[frames]
-        self.inner: HierarchicalPolicy | None = None
-
-    def reset(self, episode_seed: int | None = None) -> None:
-        seed = self.env.seed
-        if seed not in self.by_seed:
-            from dexcraft_pb.errors import DexcraftError
-
-            raise DexcraftError(f"oracle mode needs a demo recorded from seed {seed}; evaluate on the demo seeds")
-        self.inner = HierarchicalPolicy(self.low, oracle=self.by_seed[seed], execute_steps=self.execute_steps)
-        self.inner.reset(episode_seed)
-
-    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
-        assert self.inner is not None
-        return self.inner.act(obs, info)

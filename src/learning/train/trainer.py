@@ -1,12 +1,10 @@
-"""The training loop shared by every policy, readable in one place.
+"""The one training loop of every policy, readable in one place.
 
 A model exposes ``compute_loss(batch) -> scalar tensor``; a ``sample_batch()`` callable draws batches (torchrl
-replay buffers draw from torch's global generator). Every ``checkpoint_every`` steps the loop writes
-``checkpoints/last.pt`` atomically (temporary file + rename): weights, EMA weights, optimizer, LR scheduler,
-step and torch's RNG state. Rerunning the same command resumes from it and, because the RNG state comes back,
-draws the same batches an uninterrupted run would have drawn — the final weights are identical.
-
-Checkpoints hold only tensors and plain containers, so they load with ``torch.load(..., weights_only=True)``.
+replay buffers draw from torch's global generator). Every ``checkpoint_every`` steps the loop writes the run's
+checkpoint (``learning.checkpoints``) atomically: weights, EMA weights, optimizer, LR scheduler, step and
+torch's RNG state. Rerunning the same command resumes from it and, because the RNG state comes back, draws the
+same batches an uninterrupted run would have drawn — the final weights are identical.
 """
 
 from __future__ import annotations
@@ -18,7 +16,7 @@ import os
 import random
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -27,67 +25,14 @@ import torch
 from torch import nn
 
 from dexcraft_pb.errors import DexcraftError
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Attributes:
-    steps: optimizer steps in total.
-    lr, betas, weight_decay: AdamW (paper: 1e-4, (0.95, 0.999), 1e-6).
-    warmup_steps: linear warm-up before the cosine decay (paper: 500).
-    ema_max_decay: EMA decay cap (paper: 0.9999); 0 disables the EMA.
-    checkpoint_every, log_every: in steps.
-    seed: seeds torch, numpy and random at the start of a fresh run.
-    grad_clip: max gradient norm (0: off).
-    """
-
-    steps: int = 1000
-    lr: float = 1e-4
-    betas: tuple[float, float] = (0.95, 0.999)
-    weight_decay: float = 1e-6
-    warmup_steps: int = 500
-    ema_max_decay: float = 0.9999
-    checkpoint_every: int = 200
-    log_every: int = 10
-    seed: int = 0
-    grad_clip: float = 0.0
+from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint, save_checkpoint
+from learning.optim import TrainConfig, cosine_with_warmup, make_ema, make_optimizer, update_ema
 
 
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
-
-
-def cosine_with_warmup(optimizer: torch.optim.Optimizer, warmup: int, total: int) -> torch.optim.lr_scheduler.LambdaLR:
-    """Linear warm-up then cosine decay to 0 (the schedule Diffusion Policy and LeRobot use)."""
-    from diffusers.optimization import get_cosine_schedule_with_warmup
-
-    return get_cosine_schedule_with_warmup(optimizer, num_warmup_steps=min(warmup, max(total - 1, 0)),
-                                           num_training_steps=total)
-
-
-def ema_decay(step: int, max_decay: float, power: float = 0.75) -> float:
-    """EMA warm-up: 1 - (1 + step)^-power, capped (small decay early so the average tracks the fast start)."""
-    return min(max_decay, 1.0 - (1.0 + step) ** -power) if step > 0 else 0.0
-
-
-def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """A checkpoint, loaded safely (``weights_only``); bad files raise one clear error."""
-    path = Path(path)
-    if not path.is_file():
-        raise DexcraftError(f"{path}: no such checkpoint")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises several types for corrupt or foreign files
-        raise DexcraftError(f"{path}: not a readable checkpoint ({type(err).__name__})") from None
 
 
 def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig, run_dir: str | Path,
@@ -99,25 +44,24 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
     model after ``seed_everything(config.seed)``: its initial weights come from the generator at that time.
     """
     run_dir = Path(run_dir)
-    ckpt_path = run_dir / "checkpoints" / "last.pt"
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, betas=config.betas,
-                                  weight_decay=config.weight_decay)
+    ckpt_path = checkpoint_path(run_dir)
+    optimizer = make_optimizer(model, config)
     scheduler = cosine_with_warmup(optimizer, config.warmup_steps, config.steps)
-    ema = _make_ema(model) if config.ema_max_decay > 0 else None
+    ema = make_ema(model, config.ema_max_decay) if config.ema_max_decay > 0 else None
     meta = {"train_config": asdict(config), **(run_meta or {})}
     step = 0
     if ckpt_path.exists():
         state = load_checkpoint(ckpt_path)
-        saved_meta = json.loads(state["meta"])
-        if saved_meta.get("train_config") != json.loads(json.dumps(meta["train_config"])):
+        if checkpoint_meta(state).get("train_config") != json.loads(json.dumps(meta["train_config"])):
             raise DexcraftError(f"{run_dir}: holds a run with another training config; use a new --out")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
-        if ema is not None:
-            ema.load_state_dict(state["ema"])
-        torch.set_rng_state(state["torch_rng"])
         step = int(state["step"])
+        if ema is not None:
+            ema.module.load_state_dict(state["ema"])
+            ema.n_averaged.fill_(step + 1)
+        torch.set_rng_state(state["torch_rng"])
     else:
         seed_everything(config.seed)
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -149,7 +93,7 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
             scheduler.step()
             step += 1
             if ema is not None:
-                _ema_update(ema, model, ema_decay(step, config.ema_max_decay))
+                update_ema(ema, model)
             last_loss = float(loss.detach())
             if step % config.log_every == 0 or step == config.steps:
                 writer.writerow([step, f"{last_loss:.6g}", f"{scheduler.get_last_lr()[0]:.3g}"])
@@ -159,7 +103,7 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
                 bar.set_postfix(loss=f"{last_loss:.4f}")
             if step % config.checkpoint_every == 0 or step == config.steps:
                 save_checkpoint(ckpt_path, {
-                    "model": model.state_dict(), "ema": ema.state_dict() if ema is not None else {},
+                    "model": model.state_dict(), "ema": ema.module.state_dict() if ema is not None else {},
                     "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "step": step,
                     "torch_rng": torch.get_rng_state(), "meta": json.dumps(meta),
                 })
@@ -171,23 +115,6 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
         plot_loss(log_path, run_dir / "loss.png")
     return {"step": step, "done": done, "final_loss": last_loss, "wall_time_s": round(elapsed, 2),
             "steps_per_s": round((step - start_step) / elapsed, 3) if elapsed > 0 else 0.0}
-
-
-def _make_ema(model: nn.Module) -> nn.Module:
-    import copy
-
-    ema = copy.deepcopy(model)
-    for p in ema.parameters():
-        p.requires_grad_(False)
-    return ema
-
-
-@torch.no_grad()
-def _ema_update(ema: nn.Module, model: nn.Module, decay: float) -> None:
-    for e, p in zip(ema.parameters(), model.parameters(), strict=True):
-        e.mul_(decay).add_(p.detach(), alpha=1.0 - decay)
-    for e, b in zip(ema.buffers(), model.buffers(), strict=True):
-        e.copy_(b)
 
 
 def _truncate_log(path: Path, step: int) -> None:

@@ -39,11 +39,12 @@ def test_errors_are_the_keypoint_and_centroid_distances_of_the_strided_frames(de
 
 
 def test_a_trained_high_level_gives_the_same_figures_for_the_same_seed(demos, tmp_path):
-    from learning.train.high_level import load_high_level, train_high_level
+    from learning.policies.dense_gmm import SubgoalPolicy
+    from learning.train.run import train_level
 
     dataset = DemoDataset(demos)
-    train_high_level("lighter", demos, tmp_path / "high", steps=4, batch_size=2, progress=False)
-    policy = load_high_level(tmp_path / "high")
+    train_level("lighter", demos, tmp_path / "high", "high", steps=4, batch_size=2, progress=False)
+    policy = SubgoalPolicy.from_run(tmp_path / "high")
     first = subgoal_errors(policy, dataset, stride=4, seed=3)
     assert subgoal_errors(policy, dataset, stride=4, seed=3) == first
     assert np.isfinite(first["all"]["keypoint_m"]) and first["all"]["keypoint_m"] >= first["all"]["centroid_m"]
@@ -52,9 +53,9 @@ def test_a_trained_high_level_gives_the_same_figures_for_the_same_seed(demos, tm
 
 def test_cli_prints_json_and_refuses_demos_of_another_task(demos, tmp_path, capsys):
     from learning.cli.main import main
-    from learning.train.high_level import train_high_level
+    from learning.train.run import train_level
 
-    train_high_level("lighter", demos, tmp_path / "run" / "high", steps=2, batch_size=2, progress=False)
+    train_level("lighter", demos, tmp_path / "run" / "high", "high", steps=2, batch_size=2, progress=False)
     assert main(["eval-subgoals", "--run", str(tmp_path / "run"), "--task", "lighter", "--demos", str(demos),
                  "--stride", "6", "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -1,22 +1,16 @@
-"""Goal-conditioned diffusion low level: presets, loss, DDIM sampling, EMA, optimiser, benchmark."""
+"""Goal-conditioned diffusion low level: presets, loss, DDIM sampling, benchmark."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import pytest
 import torch
 
+from learning.bench import bench_low_level
 from learning.modules.act3d_encoder import Act3DEncoderConfig
-from learning.modules.diffusion import (
-    GoalConditionedDiffusion,
-    GoalDiffusionConfig,
-    bench_low_level,
-    ema_decay,
-    make_ema,
-    make_optimizer_and_scheduler,
-)
+from learning.modules.diffusion import GoalConditionedDiffusion, GoalDiffusionConfig
+from learning.optim import TrainConfig, cosine_with_warmup, make_optimizer
 
 DS = 73  # qpos 22 + qvel 22 + prev_target 22 + eef_pose 7
 
@@ -59,13 +53,6 @@ def test_paper_preset_matches_the_table() -> None:
     assert (c.num_train_timesteps, c.num_inference_steps, c.beta_schedule) == (100, 10, "squaredcos_cap_v2")
     assert (c.down_dims, c.kernel_size, c.n_groups, c.step_embed_dim) == ((512, 1024, 2048), 5, 8, 128)
     assert (c.encoder.num_keypoints, c.encoder.out_dim, c.encoder.state_mlp_dims) == (16, 64, (64, 64))
-    assert (c.lr, c.betas, c.weight_decay, c.warmup_steps, c.ema_max_decay) == (
-        1e-4,
-        (0.95, 0.999),
-        1e-6,
-        500,
-        0.9999,
-    )
     # Built on the meta device: parameter count without allocating ~1 GB.
     with torch.device("meta"):
         model = GoalConditionedDiffusion(c)
@@ -127,14 +114,15 @@ def test_seeded_sampling_is_deterministic() -> None:
 )
 def test_overfits_a_single_window(prediction_type: str, action_dim: int, steps: int) -> None:
     torch.manual_seed(0)
-    config = _tiny(action_dim, lr=3e-3, warmup_steps=10, prediction_type=prediction_type)
+    config = _tiny(action_dim, prediction_type=prediction_type)
     model = GoalConditionedDiffusion(config)
     obs = _obs(config, 1, 32, seed=1)
     t = torch.linspace(0.0, 1.0, config.horizon)
     action = torch.stack([0.8 * torch.sin(3.0 * t + i) for i in range(action_dim)], dim=-1)[None]
     batch = 32  # copies of the one window: more noise levels per step
     obs_b = {k: v.expand(batch, *v.shape[1:]) for k, v in obs.items()}
-    optimizer, scheduler = make_optimizer_and_scheduler(model, config, total_steps=steps)
+    optimizer = make_optimizer(model, TrainConfig(lr=3e-3))
+    scheduler = cosine_with_warmup(optimizer, 10, steps)
     g = torch.Generator().manual_seed(2)
     losses = []
     for _ in range(steps):
@@ -164,56 +152,6 @@ def test_model_rejects_wrong_shapes() -> None:
         model.sample_actions(**short)
     with pytest.raises(ValueError, match="horizon"):
         _tiny(horizon=9)
-
-
-def test_ema_decay_schedule() -> None:
-    assert ema_decay(0) == 0.0
-    assert ema_decay(1) == pytest.approx(1 - 2**-0.75)
-    assert ema_decay(100) == pytest.approx(1 - 101**-0.75)
-    assert ema_decay(10**9) == 0.9999
-
-
-def test_ema_copies_then_averages() -> None:
-    torch.manual_seed(0)
-    config = _tiny()
-    model = GoalConditionedDiffusion(config)
-    ema = make_ema(model, config)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(1.0)
-    ema.update_parameters(model)  # first update: copy
-    for a, b in zip(ema.module.parameters(), model.parameters(), strict=True):
-        assert torch.equal(a, b)
-    before = [p.detach().clone() for p in ema.module.parameters()]
-    with torch.no_grad():
-        for p in model.parameters():
-            p.add_(1.0)
-    ema.update_parameters(model)
-    d = ema_decay(1)
-    for a, old, cur in zip(ema.module.parameters(), before, model.parameters(), strict=True):
-        torch.testing.assert_close(a, d * old + (1 - d) * cur)
-    obs = _obs(config, 1, 16)
-    assert ema.module.sample_actions(**obs).shape == (1, 16, 4)
-
-
-def test_optimizer_and_cosine_warmup() -> None:
-    config = GoalDiffusionConfig.paper()  # the paper's AdamW + schedule (the laptop preset raises lr to 1e-3)
-    assert GoalDiffusionConfig.laptop().lr == pytest.approx(1e-3)
-    model = GoalConditionedDiffusion(_tiny())
-    optimizer, scheduler = make_optimizer_and_scheduler(model, config, total_steps=2000)
-    group = optimizer.param_groups[0]
-    assert isinstance(optimizer, torch.optim.AdamW)
-    assert (group["betas"], group["weight_decay"]) == ((0.95, 0.999), 1e-6)
-    lrs = []
-    for _ in range(2000):
-        lrs.append(optimizer.param_groups[0]["lr"])
-        optimizer.step()
-        scheduler.step()
-    assert lrs[0] == 0.0
-    assert lrs[250] == pytest.approx(0.5e-4)
-    assert max(lrs) == pytest.approx(1e-4) and lrs.index(max(lrs)) == 500
-    assert lrs[1250] == pytest.approx(1e-4 * 0.5 * (1 + math.cos(math.pi * 0.5)))
-    assert lrs[-1] < 1e-9
 
 
 def test_bench_low_level_reports_figures() -> None:

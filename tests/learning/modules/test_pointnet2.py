@@ -8,6 +8,7 @@ import pytest
 import torch
 from torch import Tensor
 
+from learning.bench import bench_high_level
 from learning.modules import (
     DenseGMMHead,
     DenseGMMNet,
@@ -15,7 +16,6 @@ from learning.modules import (
     PointNet2MSG,
     ball_query,
     ball_query_from_sq_distances,
-    bench_high_level,
     farthest_point_sample,
     index_points,
     three_nn_interpolate,

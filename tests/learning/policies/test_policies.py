@@ -10,8 +10,23 @@ from dexcraft_pb.demos.collect import record_episode
 from dexcraft_pb.demos.dataset import DemoWriter
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.registration import make
-from learning.train.low_level import load_low_level, train_low_level
+from learning.policies.dense_gmm import SubgoalPolicy
+from learning.policies.goal_diffusion import GoalDiffusionPolicy
+from learning.train.run import train_level
 from tests.learning.random_demos import record_random_demos
+
+load_low_level = GoalDiffusionPolicy.from_run
+load_high_level = SubgoalPolicy.from_run
+
+
+def train_low_level(task, demos, out, steps, batch_size=None, progress=False, **overrides):
+    return train_level(task, demos, out, "low", steps=steps, batch_size=batch_size, progress=progress,
+                       overrides=overrides)
+
+
+def train_high_level(task, demos, out, steps, batch_size=None, progress=False, **overrides):
+    return train_level(task, demos, out, "high", steps=steps, batch_size=batch_size, progress=progress,
+                       overrides=overrides)
 
 
 @pytest.fixture(scope="module")
@@ -82,8 +97,6 @@ def test_demos_without_point_clouds_are_refused(tmp_path):
 
 
 def test_high_level_trains_and_predicts(demos, tmp_path):
-    from learning.train.high_level import load_high_level, train_high_level
-
     summary = train_high_level("lighter", demos, tmp_path / "high", steps=20, batch_size=2, progress=False)
     assert summary["done"] and np.isfinite(summary["final_loss"])
     policy = load_high_level(tmp_path / "high", task="lighter")
@@ -98,8 +111,6 @@ def test_high_level_trains_and_predicts(demos, tmp_path):
 
 
 def test_scene_point_choices_are_saved_and_kept_on_resume(demos, tmp_path):
-    from learning.train.high_level import load_high_level, train_high_level
-
     train_high_level("lighter", demos, tmp_path / "high", steps=2, batch_size=2, progress=False, scene_points=0)
     policy = load_high_level(tmp_path / "high")
     assert policy.config.scene_points == 0  # the whole cloud, not the laptop preset's 512

@@ -9,12 +9,15 @@ import pytest
 import torch
 
 from dexcraft_pb.errors import DexcraftError
-from learning.train.trainer import TrainConfig, load_checkpoint, train
+from learning.checkpoints import load_checkpoint
+from learning.optim import TrainConfig
+from learning.train.trainer import train
 
 SCRIPT = """
 import sys, time, torch
 from torch import nn
-from learning.train.trainer import TrainConfig, train
+from learning.optim import TrainConfig
+from learning.train.trainer import train
 
 class Toy(nn.Module):
     def __init__(self):

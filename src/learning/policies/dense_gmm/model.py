@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torch import Tensor, nn
+from torch import Tensor
 
+from dexcraft_pb.demos.dataset import DemoDataset
 from learning.data.augment import jitter, random_point_subset
-from learning.data.keys import GOAL_HAND_KP
+from learning.data.frames import DemoFrames
+from learning.data.keys import GOAL_HAND_KP, HAND_KP, HIGH_FRAME_KEYS, POINT_LABELS, POINTCLOUD
 from learning.modules.dense_gmm import DenseGMMHead, DenseGMMNet, mode_subgoal, sample_subgoal
 from learning.modules.pointnet2 import PointNet2MSG
 from learning.objectives.gmm_nll import high_level_gmm_loss
+from learning.policies.base import PolicyModel
 from learning.policies.dense_gmm.config import SubgoalPolicyConfig
 
 
@@ -30,12 +33,16 @@ def high_level_input(pointcloud: Tensor, point_labels: Tensor, hand_kp: Tensor) 
     return torch.cat([pointcloud, hand_kp.to(pointcloud.dtype)], dim=1), torch.cat([scene_features, kp_features], 1)
 
 
-class SubgoalPolicy(nn.Module):
+class SubgoalPolicy(PolicyModel):
     """Scene + current keypoints -> sub-goal keypoints (B, K, 3)."""
 
+    kind = "high"
+    config_class = SubgoalPolicyConfig
+    required_keys = HIGH_FRAME_KEYS
+    config: SubgoalPolicyConfig
+
     def __init__(self, config: SubgoalPolicyConfig) -> None:
-        super().__init__()
-        self.config = config
+        super().__init__(config)
         backbone = PointNet2MSG(config.backbone)
         self.net = DenseGMMNet(backbone, DenseGMMHead(backbone.out_dim, config.num_keypoints))
 
@@ -43,12 +50,16 @@ class SubgoalPolicy(nn.Module):
         xyz, features = high_level_input(pointcloud, point_labels, hand_kp)
         return self.net(xyz, features)
 
+    @classmethod
+    def make_sampler(cls, dataset: DemoDataset, config: SubgoalPolicyConfig, batch_size: int) -> DemoFrames:
+        return DemoFrames(dataset, HIGH_FRAME_KEYS, batch_size)
+
     def compute_loss(self, batch: TensorDictBase) -> Tensor:
         # A random subset of the scene (laptop: 512 of 1024 points) halves the FPS and grouping work.
-        points, labels = random_point_subset(batch["pointcloud"].to(torch.float32), batch["point_labels"],
+        points, labels = random_point_subset(batch[POINTCLOUD].to(torch.float32), batch[POINT_LABELS],
                                              self.config.scene_points, object_share=self.config.object_share)
         points = jitter(points, self.config.pointcloud_noise)
-        means, logits = self.forward_gmm(points, labels, batch["hand_kp"].to(torch.float32))
+        means, logits = self.forward_gmm(points, labels, batch[HAND_KP].to(torch.float32))
         return high_level_gmm_loss(means, logits, batch[GOAL_HAND_KP].to(torch.float32), self.config.sigmas,
                                    self.config.uniform_weight)
 

@@ -1,8 +1,8 @@
 """The low-level policy: normalisation + augmentation around ``GoalConditionedDiffusion``.
 
 Batch layout (``learning.data.keys``): ``obs/*`` (B, To, ...), ``action`` (B, H, Da), ``goal_hand_kp`` (B, K, 3).
-Actions and the 73-D state are min-max normalised to [-1, 1] with ranges fitted on the training data and
-stored as buffers (so they travel in the checkpoint); point clouds stay in metres (the rotary encoding's
+Actions and the ``POLICY_STATE_DIM``-D state are min-max normalised to [-1, 1] with ranges fitted on the training
+data and stored as buffers (so they travel in the checkpoint); point clouds stay in metres (the rotary encoding's
 wavelengths are in metres).
 """
 
@@ -13,11 +13,13 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
+from dexcraft_pb.demos.dataset import DemoDataset
 from learning.data.augment import jitter, perturb_keypoints, random_point_subset
-from learning.data.keys import ACTION, GOAL_HAND_KP, OBS, STATE_DIM
+from learning.data.keys import ACTION, GOAL_HAND_KP, LOW_OBS_KEYS, OBS, POLICY_STATE_DIM, STAGE
 from learning.data.normalizer import MinMaxNormalizer
-from learning.data.windows import state_vector
+from learning.data.windows import DemoWindows, state_vector
 from learning.modules.diffusion import GoalConditionedDiffusion
+from learning.policies.base import BatchSampler, PolicyModel
 from learning.policies.goal_diffusion.config import GoalDiffusionPolicyConfig
 
 # Smallest state span the normaliser divides by (rad, rad/s, m): a 5 mrad drift of a joint the demos held still
@@ -25,15 +27,27 @@ from learning.policies.goal_diffusion.config import GoalDiffusionPolicyConfig
 STATE_MIN_SPAN = 0.1
 
 
-class GoalDiffusionPolicy(nn.Module):
+class GoalDiffusionPolicy(PolicyModel):
     """(observation window, sub-goal keypoints) -> action chunk."""
 
+    kind = "low"
+    config_class = GoalDiffusionPolicyConfig
+    required_keys = LOW_OBS_KEYS
+    config: GoalDiffusionPolicyConfig
+
     def __init__(self, config: GoalDiffusionPolicyConfig) -> None:
-        super().__init__()
-        self.config = config
+        super().__init__(config)
         self.net = GoalConditionedDiffusion(config.network)
         self.action_norm = MinMaxNormalizer(config.action_dim)
-        self.state_norm = MinMaxNormalizer(STATE_DIM, eps=STATE_MIN_SPAN)
+        self.state_norm = MinMaxNormalizer(POLICY_STATE_DIM, eps=STATE_MIN_SPAN)
+
+    @classmethod
+    def make_sampler(cls, dataset: DemoDataset, config: GoalDiffusionPolicyConfig, batch_size: int) -> DemoWindows:
+        net = config.network
+        return DemoWindows(dataset, n_obs=net.n_obs_steps, horizon=net.horizon, batch_size=batch_size)
+
+    def prepare(self, sampler: BatchSampler) -> None:
+        self.fit_normalizers(sampler.data)
 
     @torch.no_grad()
     def fit_normalizers(self, data: TensorDictBase) -> None:
@@ -67,7 +81,7 @@ class GoalDiffusionPolicy(nn.Module):
         if self.config.goal_noise > 0 or self.config.goal_rotation_noise_deg > 0:
             perturbed = perturb_keypoints(goal, self.config.goal_noise, self.config.goal_rotation_noise_deg)
             # only the sub-goals of the later stages: those are the ones a learned high level misses
-            later = (batch["stage"] >= self.config.goal_noise_min_stage).view(-1, 1, 1)
+            later = (batch[STAGE] >= self.config.goal_noise_min_stage).view(-1, 1, 1)
             goal = torch.where(later, perturbed, goal)
         return self.net.compute_loss(action, **self._inputs(batch[OBS], goal, train=True))
 
@@ -87,12 +101,10 @@ def as_td_module(policy: GoalDiffusionPolicy) -> TensorDictModule:
             super().__init__()
             self.policy = policy
 
-        def forward(self, pointcloud: Tensor, point_labels: Tensor, hand_kp: Tensor, qpos: Tensor, qvel: Tensor,
-                    prev_target: Tensor, eef_pose: Tensor, goal: Tensor) -> Tensor:
-            obs = TensorDict({"pointcloud": pointcloud, "point_labels": point_labels, "hand_kp": hand_kp,
-                              "qpos": qpos, "qvel": qvel, "prev_target": prev_target, "eef_pose": eef_pose},
-                             batch_size=pointcloud.shape[:1])
+        def forward(self, *tensors: Tensor) -> Tensor:
+            *window, goal = tensors
+            obs = TensorDict(dict(zip(LOW_OBS_KEYS, window, strict=True)), batch_size=window[0].shape[:1])
             return self.policy.predict_chunk(obs, goal)
 
-    keys = ["pointcloud", "point_labels", "hand_kp", "qpos", "qvel", "prev_target", "eef_pose"]
-    return TensorDictModule(_Wrapper(), in_keys=[(OBS, k) for k in keys] + [GOAL_HAND_KP], out_keys=["action_chunk"])
+    return TensorDictModule(_Wrapper(), in_keys=[(OBS, k) for k in LOW_OBS_KEYS] + [GOAL_HAND_KP],
+                            out_keys=["action_chunk"])

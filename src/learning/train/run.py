@@ -1,0 +1,74 @@
+"""``dexcraft train <level> --method M``: train one level of any registered method on a demo dataset.
+
+One path for every method and level: open and check the demos, build the level's config from its preset and
+the caller's overrides, draw batches the way the policy says (``make_sampler``), fit what it derives from the
+data (``prepare``), and hand model + sampler + the preset's training schedule to the one trainer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from dexcraft_pb.demos.dataset import subgoal_rule
+from dexcraft_pb.errors import DexcraftError
+from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint
+from learning.data.demos import open_demos
+from learning.policies.registry import DEFAULT_METHOD, get_method
+from learning.train.trainer import seed_everything, train
+
+
+def level_policy(method: str, level: str) -> type:
+    """The policy model class that trains ``level`` of ``method``, or one clear error."""
+    spec = get_method(method)
+    if level not in spec.levels:
+        raise DexcraftError(f"method {method!r} has no {level!r} level; its levels: {', '.join(spec.levels)}")
+    return spec.levels[level]
+
+
+def level_config(policy_class: type, preset: str = "laptop", overrides: dict[str, Any] | None = None) -> Any:
+    """The level's config for ``preset`` with ``overrides`` (config field -> value; None means "not given")."""
+    fields = {f.name for f in dataclasses.fields(policy_class.config_class)}
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    unknown = sorted(set(given) - fields)
+    if unknown:
+        raise DexcraftError(f"the {policy_class.kind} level has no option {', '.join(unknown)}")
+    return policy_class.config_class(preset=preset, **given)
+
+
+def train_level(task: str, demos: str | Path, out: str | Path, level: str, method: str = DEFAULT_METHOD,
+                preset: str = "laptop", steps: int | None = None, batch_size: int | None = None, seed: int = 0,
+                progress: bool = True, stop_after: int | None = None,
+                overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Train (or resume) ``level`` of ``method`` into the run folder ``out``; returns the trainer's summary.
+
+    ``steps`` / ``batch_size``: None takes the preset's. ``overrides``: config fields of that level (e.g.
+    ``goal_noise``, ``scene_points``); a field the level does not have is an error, a None value is ignored.
+    """
+    policy_class = level_policy(method, level)
+    dataset = open_demos(demos, task, required_keys=policy_class.required_keys)
+    seed_everything(seed)  # the weights below are drawn from this seed
+    config = level_config(policy_class, preset, overrides)
+    refuse_another_policy_config(out, config)
+    training = config.training.for_run(steps, batch_size, seed)
+    sampler = policy_class.make_sampler(dataset, config, training.batch_size)
+    policy = policy_class(config)
+    policy.prepare(sampler)
+    meta = {"name": f"train {level} {task}", "kind": policy_class.kind, "method": method, "task": task,
+            "demos": str(demos), "num_demos": len(dataset), "subgoals": subgoal_rule(dataset.meta),
+            "policy_config": config.to_dict(), "batch_size": training.batch_size}
+    summary = train(policy, sampler.sample, training, out, run_meta=meta, progress=progress, stop_after=stop_after)
+    summary["samples_per_s"] = round(summary["steps_per_s"] * training.batch_size, 1)
+    return summary
+
+
+def refuse_another_policy_config(out: str | Path, policy_config: Any) -> None:
+    """Resuming must not change the policy (``--goal-noise``, ``--scene-points`` and the like); runs saved before
+    a field existed compare with that field's default."""
+    checkpoint = checkpoint_path(out)
+    if not checkpoint.exists():
+        return
+    saved = checkpoint_meta(load_checkpoint(checkpoint)).get("policy_config")
+    if saved is not None and type(policy_config).from_dict(saved).to_dict() != policy_config.to_dict():
+        raise DexcraftError(f"{out}: holds a run with another policy config; use a new --out")
