@@ -4,24 +4,31 @@ An expert may read privileged state (tool pose, goal pose, contact forces) to de
 the robot exclusively with the 22-D delta action, so its demonstrations are replayable and physically honest.
 
 Building blocks:
-- ``Waypoint``: a TCP pose target (world frame, 4×4) plus 16 finger targets (paper order) and a step budget.
+- ``Waypoint``: a TCP pose target (world frame, 4×4) plus 16 finger targets (paper order) and a step budget;
+  either target may be a function of the env, re-evaluated every step, and an ``on_start`` hook may complete
+  the targets from the state earlier stages left.
 - ``ScriptedExpert``: runs a list of waypoints produced stage by stage by the task's expert subclass.
 - ``tcp_delta`` / ``finger_delta``: the bounded action that moves the current targets towards a waypoint.
+- ``measured_grasp`` / ``carry_to_goal``: how the tool sits in the hand, and the TCP pose that puts it at the goal;
+  ``functional_point_in_palm``: where the tool's press point is, seen from the palm.
+
+The motions several experts share (approach, close, lift, carry, hold) are in ``experts.motions``; the LEAP
+finger kinematics they plan with is ``robots.leap_fingers``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexcraft_pb.sim.pose import Pose
+from dexcraft_pb.sim.urdf import Joint
 from dexcraft_pb.tasks.base import DexToolTask
-
-OPEN_HAND = np.zeros(16)
+from dexcraft_pb.tools.spec import local_to_tool
 
 
 def tcp_delta(current: np.ndarray, desired: np.ndarray, max_translation: float, max_rotation: float) -> np.ndarray:
@@ -49,15 +56,18 @@ class Waypoint:
 
     Attributes:
         tcp: desired TCP pose (4×4, world) or a callable giving it from the env (re-evaluated every step).
-        fingers: desired 16 finger targets, paper order (rad), or None to keep the current targets.
+        fingers: desired 16 finger targets, paper order (rad), a callable giving them from the env (re-evaluated
+            every step, for targets that follow the measured scene), or None to keep the current targets.
         steps: maximum control steps for this waypoint.
         speed: TCP translation per step (m); rotation per step is ``rot_speed`` (rad).
         tolerance: the waypoint ends early once the TCP target is within this distance (m) and 0.02 rad.
         name: a label for logs.
+        on_start: called as ``on_start(env, waypoint)`` at the waypoint's first step, before its targets are
+            read: it fills in targets that depend on how the tool settled in the hand (known only after closing).
     """
 
     tcp: np.ndarray | Callable[[DexToolTask], np.ndarray] | None
-    fingers: np.ndarray | None = None
+    fingers: np.ndarray | Callable[[DexToolTask], np.ndarray] | None = None
     steps: int = 40
     speed: float = 0.01
     rot_speed: float = 0.05
@@ -65,6 +75,7 @@ class Waypoint:
     tolerance: float = 0.0
     name: str = ""
     hold: int = 0  # extra steps spent at the waypoint after reaching it
+    on_start: Callable[[DexToolTask, Waypoint], None] | None = None
 
 
 @dataclass
@@ -91,10 +102,6 @@ class ScriptedExpert:
     def current(self) -> Waypoint | None:
         return self.waypoints[self._index] if self._index < len(self.waypoints) else None
 
-    def finger_targets(self, wp: Waypoint) -> np.ndarray | None:
-        """The 16 finger targets ``wp`` asks for this step (None: the fingers keep theirs)."""
-        return wp.fingers
-
     def act(self, obs: dict[str, np.ndarray] | None = None, info: dict[str, Any] | None = None) -> np.ndarray:
         """The next 22-D action (zeros once the plan is over: the robot holds its targets)."""
         robot = self.env.robot
@@ -102,8 +109,10 @@ class ScriptedExpert:
         wp = self.current
         if wp is None:
             return action
+        if wp.on_start is not None and self._steps_in == 0:
+            wp.on_start(self.env, wp)
         target = wp.tcp(self.env) if callable(wp.tcp) else wp.tcp
-        fingers = self.finger_targets(wp)
+        fingers = wp.fingers(self.env) if callable(wp.fingers) else wp.fingers
         reached = True
         if target is not None:
             action[:6] = tcp_delta(robot.tcp_target, target, wp.speed, wp.rot_speed)
@@ -121,18 +130,6 @@ class ScriptedExpert:
         return action
 
 
-def pose_matrix(p: tuple[float, float, float] | np.ndarray, rot: Rotation) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = rot.as_matrix()
-    out[:3, 3] = p
-    return out
-
-
-def in_frame(frame: Pose, local: np.ndarray) -> np.ndarray:
-    """A 4×4 pose given in ``frame`` (e.g. the tool frame) expressed in the world."""
-    return frame.matrix() @ local
-
-
 def carry_to_goal(env: DexToolTask, grasp_in_tool: np.ndarray) -> np.ndarray:
     """TCP pose that puts the grasped tool at the goal, given the TCP pose measured in the tool frame."""
     return env.goal.matrix() @ grasp_in_tool
@@ -141,3 +138,24 @@ def carry_to_goal(env: DexToolTask, grasp_in_tool: np.ndarray) -> np.ndarray:
 def measured_grasp(env: DexToolTask) -> np.ndarray:
     """The current TCP pose in the tool frame (4×4): how the tool actually sits in the hand."""
     return np.linalg.inv(env.tool.pose().matrix()) @ env.robot.tcp_pose().matrix()
+
+
+def functional_point_in_palm(env: DexToolTask, joint_position: float) -> tuple[np.ndarray, np.ndarray]:
+    """The tool's press point and push direction in the palm frame, for the joint at ``joint_position``.
+
+    Uses the measured hand-tool pose (privileged state), so the finger targets follow how the tool actually
+    sits in the hand after closing, not how it was planned to.
+    """
+    spec = env.spec
+    joint = _functional_joint(spec.params, spec.joint_name)
+    point, direction = local_to_tool(joint, joint_position, spec.functional_point_local,
+                                     spec.press_direction_local)
+    tool_in_palm = np.linalg.inv(measured_grasp(env))
+    return (tool_in_palm[:3, :3] @ np.asarray(point) + tool_in_palm[:3, 3],
+            tool_in_palm[:3, :3] @ np.asarray(direction))
+
+
+@cache
+def _functional_joint(params: Any, joint_name: str) -> Joint:
+    # Tool parameter records are frozen dataclasses, so one build per tool variant serves every episode.
+    return params.build().joint(joint_name)

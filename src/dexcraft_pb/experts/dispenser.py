@@ -1,7 +1,7 @@
 """Dispenser expert: a side power grasp on the bottle, carried to the goal, the pump pressed down by the thumb.
 
 Grasp
-    The same side grasp as the spray bottle (``experts.spray_bottle``): palm vertical on the bottle's right-hand
+    The same side grasp as the spray bottle (``experts.side_grasp``): palm vertical on the bottle's right-hand
     side (tool -y), fingers horizontal, index on top, the hand turned 20° about the bottle axis. Here all three
     fingers wrap the bottle (index round the shoulder, middle and ring round the body) against the palm, and
     the thumb stays out of the grasp, free for the pump:
@@ -28,28 +28,21 @@ Stage plan (every motion is a bounded 22-D delta action through ``env.step``)
     8. ``press``: the thumb's IK target moves below the fully pressed head (stroke plus 8 mm), kept near the
        hover pose, so the thumb pushes the head down along the pump axis and the torque cap sets the force;
        the episode ends once the pump is past its threshold.
+
+    The plan is the side grasp's (``experts.side_grasp``); this module holds the dispenser's fingers, palm
+    height and thumb press.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from dexcraft_pb.experts.base import Waypoint, carry_to_goal, measured_grasp
-from dexcraft_pb.experts.spray_bottle import (
-    WRAP,
-    SideGrasp,
-    StagedExpert,
-    StageWaypoint,
-    finger_model,
-    functional_point_in_palm,
-    hand_targets,
-    transit_waypoints,
-    upright_frame,
-    with_finger,
-)
+from dexcraft_pb.experts.base import functional_point_in_palm
+from dexcraft_pb.experts.side_grasp import WRAP, HandShape, SideGraspExpert
+from dexcraft_pb.robots.leap_fingers import leap_finger
 from dexcraft_pb.tasks.base import DexToolTask
 
 # Thumb (CMC, axial, MCP, IP) with the pad flat on the head, from the IK scan; the first IK seed.
@@ -58,75 +51,44 @@ THUMB_SEEDS = (THUMB_OVER_HEAD, (0.5, 0.0, 0.8, 0.8), (0.2, 0.0, 1.0, 1.0))
 
 
 @dataclass
-class DispenserExpert(StagedExpert):
+class DispenserExpert(SideGraspExpert):
     """Side power grasp (index, middle, ring, palm); the thumb presses the pump head at the goal.
 
-    Attributes:
-        hand_yaw: the hand's turn about the bottle axis at the approach (rad); as for the spray bottle it keeps
-            the hand's yaw within the arm's comfortable range, and it turns the spout away from the thumb.
+    Attributes (besides ``SideGraspExpert``'s ``hand_yaw``, -20° as for the spray bottle, which here also turns
+    the spout away from the thumb, and ``lift_height``):
         thumb_reach: the head's top sits this far above the palm origin (m), where the thumb reaches over it.
         thumb_gap: the thumb pad hovers this far above the head while carrying (m).
         overshoot: the press target lies this far beyond the fully pressed head (m), so the torque cap, not the
             target, sets the force.
-        press_speed: finger target speed while pressing (rad/step).
-        lift_height: straight lift after closing (m).
+        actuate_speed: finger target speed while pressing (rad/step).
     """
 
-    hand_yaw: float = math.radians(-20.0)
+    # The thumb straight and up during the approach: it passes behind the bottle, clear of the head and the spout.
+    pregrasp: ClassVar[HandShape] = {}
+    grip: ClassVar[HandShape] = {"index": WRAP, "middle": WRAP, "ring": WRAP}
+    actuator = "thumb"
+    actuate_stage = "press"
+
     thumb_reach: float = 0.065
     thumb_gap: float = 0.005
     overshoot: float = 0.008
-    press_speed: float = 0.03
-    lift_height: float = 0.08
-    _grasp_in_tool: np.ndarray | None = field(default=None, repr=False)
-    _thumb_hover: np.ndarray | None = field(default=None, repr=False)
+    actuate_speed: float = 0.03
 
-    def grasp_geometry(self, env: DexToolTask) -> SideGrasp:
-        """The side grasp for this dispenser: the head's top ``thumb_reach`` above the palm origin."""
-        height = env.spec.functional_point[2] - self.thumb_reach
-        return SideGrasp(yaw=self.hand_yaw, axis_x=0.0, axis_z=-0.065, height=height)
-
-    def plan(self, env: DexToolTask) -> list[Waypoint]:
-        self._grasp_in_tool = None
-        self._thumb_hover = None
-        frame = upright_frame(env.tool.pose())
-        geometry = self.grasp_geometry(env)
-        grasp = frame @ geometry.palm_in_tool()
-        lift = grasp.copy()
-        lift[2, 3] += self.lift_height
-        closed = hand_targets(index=WRAP, middle=WRAP, ring=WRAP)
-        return [
-            *transit_waypoints(env, grasp, frame @ geometry.pregrasp_in_tool(), np.zeros(16)),
-            Waypoint(grasp, closed, steps=30, hold=6, name="close"),
-            Waypoint(lift, closed, steps=30, speed=0.006, tolerance=0.002, name="lift"),
-            StageWaypoint(self._carry_target, closed, steps=150, speed=0.01, rot_speed=0.04, tolerance=0.003,
-                          hold=5, name="carry", on_start=self._start_carry),
-            StageWaypoint(None, closed, steps=60, finger_speed=self.press_speed, name="press",
-                          on_start=self._start_press),
-        ]
-
-    def _carry_target(self, env: DexToolTask) -> np.ndarray:
-        assert self._grasp_in_tool is not None
-        return carry_to_goal(env, self._grasp_in_tool)
+    def palm_height(self, env: DexToolTask) -> float:
+        """The head's top ``thumb_reach`` above the palm origin."""
+        return env.spec.functional_point[2] - self.thumb_reach
 
     def _head_target(self, env: DexToolTask, depth: float) -> tuple[np.ndarray, np.ndarray]:
         """Thumb pad centre ``depth`` along the push from touching the resting head, and the push direction."""
         point, push = functional_point_in_palm(env, env.spec.rest)
-        return point + (depth - finger_model("thumb").pad_radius) * push, push
+        return point + (depth - leap_finger("thumb").pad_radius) * push, push
 
-    def _start_carry(self, env: DexToolTask, wp: StageWaypoint) -> None:
-        # Measured with the bottle hanging in the hand, after the lift has loaded the grasp with its weight.
-        self._grasp_in_tool = measured_grasp(env)
+    def hover_pose(self, env: DexToolTask) -> np.ndarray:
         centre, push = self._head_target(env, -self.thumb_gap)
-        solution = finger_model("thumb").solve(centre, push, THUMB_SEEDS)
-        self._thumb_hover = solution.q
-        wp.fingers = with_finger(wp.fingers, "thumb", solution.q)
+        return leap_finger("thumb").solve_pad(centre, push, THUMB_SEEDS).q
 
-    def _start_press(self, env: DexToolTask, wp: StageWaypoint) -> None:
-        assert self._thumb_hover is not None
+    def actuate_pose(self, env: DexToolTask, hover: np.ndarray) -> np.ndarray:
         stroke = abs(env.spec.pressed_end - env.spec.rest)
         centre, push = self._head_target(env, stroke + self.overshoot)
         # Stay near the hover pose: the press is the same thumb shape pushed down, not a new reach.
-        solution = finger_model("thumb").solve(centre, push, (self._thumb_hover,), normal_weight=0.2,
-                                               stay_weight=0.05)
-        wp.fingers = with_finger(env.robot.prev_target[6:], "thumb", solution.q)
+        return leap_finger("thumb").solve_pad(centre, push, (hover,), normal_weight=0.2, stay_weight=0.05).q

@@ -40,15 +40,9 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexcraft_pb.experts.base import Waypoint, measured_grasp
-from dexcraft_pb.experts.lighter import (
-    PAD_CENTRE,
-    PAD_RADIUS,
-    FingerTargetExpert,
-    FingerWaypoint,
-    hand_targets,
-    point_ik,
-)
+from dexcraft_pb.experts.base import ScriptedExpert, Waypoint
+from dexcraft_pb.experts.motions import CarryTarget, hold, lift, pad_pinch, raised
+from dexcraft_pb.robots.leap_fingers import hand_targets, leap_finger
 from dexcraft_pb.tasks.base import DexToolTask
 
 # Pen frame in the palm frame at angle 0: pen x (the clip side) along palm x, pen axis along palm y, the
@@ -60,12 +54,15 @@ TOOL_IN_PALM = np.array([[1.0, 0.0, 0.0, -0.0375], [0.0, 0.0, 1.0, -0.074], [0.0
 # along each pad normal, so the 0.95 N·m cap sets the grip; open ones 30 mm outside. The index waits raised.
 INDEX_UP = (1.284, -0.45, 0.61, 0.544)
 INDEX_REST = np.array([1.284, -0.193, 0.61, 0.544])  # posture the index IK leans towards
-Q_OPEN = hand_targets((1.912, 0.362, -0.282, 0.472), INDEX_UP, (1.162, -0.15, -0.091, 0.995),
-                      (1.167, -0.151, -0.094, 1.015))
-Q_CONTACT = hand_targets((1.912, 0.328, 0.003, 0.609), INDEX_UP, (1.358, -0.154, 0.016, 1.041),
-                         (1.364, -0.155, 0.013, 1.06))
-Q_SQUEEZE = hand_targets((1.912, 0.315, 0.117, 0.664), INDEX_UP, (1.436, -0.155, 0.059, 1.059),
-                         (1.443, -0.156, 0.056, 1.078))
+Q_OPEN = hand_targets(thumb=(1.912, 0.362, -0.282, 0.472), index=INDEX_UP, middle=(1.162, -0.15, -0.091, 0.995),
+                      ring=(1.167, -0.151, -0.094, 1.015))
+Q_CONTACT = hand_targets(thumb=(1.912, 0.328, 0.003, 0.609), index=INDEX_UP, middle=(1.358, -0.154, 0.016, 1.041),
+                         ring=(1.364, -0.155, 0.013, 1.06))
+Q_SQUEEZE = hand_targets(thumb=(1.912, 0.315, 0.117, 0.664), index=INDEX_UP, middle=(1.436, -0.155, 0.059, 1.059),
+                         ring=(1.443, -0.156, 0.056, 1.078))
+# The index tip-frame point the click IK puts on the pen axis over the button: on the pad's flexion side
+# (tip frame -x), 2 mm nearer the fingertip than the pad capsule's centre.
+INDEX_CLICK_POINT = np.array([-0.001, -0.035, 0.015])
 GRASP_ANGLES_DEG = (0.0, 60.0, 90.0, 120.0, 180.0, 240.0, 270.0, 300.0)
 # Box around the hand and the held pen in the palm frame (m), and the disc's radius plus a margin.
 HAND_BOX = (np.array([-0.13, -0.15, -0.17]), np.array([0.15, 0.07, 0.08]))
@@ -99,7 +96,7 @@ def grasp_in_tool(angle: float = 0.0) -> np.ndarray:
     return np.linalg.inv(turned(angle))
 
 
-class PenExpert(FingerTargetExpert):
+class PenExpert(ScriptedExpert):
     """Side pinch, lift out of the stand, carry, index click (see the module docstring)."""
 
     # ------------------------------------------------------------------ fingers on the scene
@@ -109,9 +106,10 @@ class PenExpert(FingerTargetExpert):
         def fn(env: DexToolTask) -> np.ndarray:
             tool = np.linalg.inv(env.robot.tcp_pose().matrix()) @ env.tool.pose().matrix()
             top = env.spec.functional_point[2]
+            index = leap_finger("index")
             # The pad centre sits one pad radius above the contact, so the pad's side meets the button top.
-            target = tool[:3, :3] @ np.array([0.0, 0.0, top + along + PAD_RADIUS]) + tool[:3, 3]
-            return point_ik("index", target, env.robot.prev_target[6:], PAD_CENTRE["index"], rest=INDEX_REST)
+            target = tool[:3, :3] @ np.array([0.0, 0.0, top + along + index.pad_radius]) + tool[:3, 3]
+            return index.point_ik(target, env.robot.prev_target[6:], INDEX_CLICK_POINT, rest=INDEX_REST)
 
         return fn
 
@@ -182,13 +180,12 @@ class PenExpert(FingerTargetExpert):
                                       env.robot.prev_target[:6])
             if best is not None and cost >= best[0]:
                 continue
-            lift = grasp.copy()
-            lift[2, 3] += LIFT
+            lifted = raised(grasp, LIFT)
             pre = env.goal.matrix() @ along_axis(PRE_GOAL) @ g
             goal = env.goal.matrix() @ g
             transit: tuple[float, list[np.ndarray]] | None = None
-            for vias in self._transits(lift, pre):
-                c, _ = self._path_cost([grasp, lift, *vias, pre, goal], q)
+            for vias in self._transits(lifted, pre):
+                c, _ = self._path_cost([grasp, lifted, *vias, pre, goal], q)
                 if transit is None or c < transit[0]:
                     transit = (c, vias)
                 if c == 0.0:
@@ -207,24 +204,6 @@ class PenExpert(FingerTargetExpert):
         self.grasp_angle, vias = self._choose(env)
         grasp = env.tool.pose().matrix() @ grasp_in_tool(self.grasp_angle)
         up, high, back = self._approach(grasp)
-        lift = grasp.copy()
-        lift[2, 3] += LIFT
-        self._carry: np.ndarray | None = None
-
-        def pre_goal(e: DexToolTask) -> np.ndarray:
-            # Measured once, when the transit to the goal ends: how the pen really sits in the hand.
-            if self._carry is None:
-                self._carry = measured_grasp(e)
-            return e.goal.matrix() @ along_axis(PRE_GOAL) @ self._carry
-
-        placed: dict[str, np.ndarray] = {}
-
-        def place(e: DexToolTask) -> np.ndarray:
-            # Measured again before the last 4 cm: the pen may have turned a little in the pinch on the way.
-            if "grasp" not in placed:
-                placed["grasp"] = measured_grasp(e)
-            return e.goal.matrix() @ placed["grasp"]
-
         transit = [Waypoint(v, None, steps=50, speed=0.008, rot_speed=0.04, name=f"via{k}")
                    for k, v in enumerate(vias)]
         return [
@@ -232,15 +211,14 @@ class PenExpert(FingerTargetExpert):
             Waypoint(high, Q_OPEN, steps=60, speed=0.015, rot_speed=0.06, name="orient"),
             Waypoint(back, Q_OPEN, steps=40, speed=0.012, name="descend"),
             Waypoint(grasp, Q_OPEN, steps=40, speed=0.006, name="approach", hold=3),
-            Waypoint(None, Q_CONTACT, steps=20, finger_speed=0.05, name="close"),
-            Waypoint(None, Q_SQUEEZE, steps=20, finger_speed=0.03, name="squeeze", hold=5),
-            Waypoint(lift, None, steps=30, speed=0.005, name="lift", hold=3),
+            *pad_pinch(Q_CONTACT, Q_SQUEEZE),
+            lift(grasp, LIFT, steps=30, speed=0.005, hold=3),
             *transit,
-            Waypoint(pre_goal, None, steps=60, speed=0.008, rot_speed=0.04, name="pre"),
-            Waypoint(place, None, steps=30, speed=0.006, rot_speed=0.04, name="place", hold=5),
-            FingerWaypoint(None, None, steps=25, finger_speed=0.05, name="hover",
-                           finger_fn=self._index_on_button(BUTTON_HOVER)),
-            FingerWaypoint(None, None, steps=40, finger_speed=0.02, name="press",
-                           finger_fn=self._index_on_button(BUTTON_PRESS)),
-            Waypoint(None, None, steps=30, name="hold"),
+            # The grasp is measured when the transit to the goal ends (how the pen really sits in the hand), and
+            # again before the last 4 cm: the pen may have turned a little in the pinch on the way.
+            Waypoint(CarryTarget(along_axis(PRE_GOAL)), None, steps=60, speed=0.008, rot_speed=0.04, name="pre"),
+            Waypoint(CarryTarget(), None, steps=30, speed=0.006, rot_speed=0.04, name="place", hold=5),
+            Waypoint(None, self._index_on_button(BUTTON_HOVER), steps=25, finger_speed=0.05, name="hover"),
+            Waypoint(None, self._index_on_button(BUTTON_PRESS), steps=40, finger_speed=0.02, name="press"),
+            hold(),
         ]

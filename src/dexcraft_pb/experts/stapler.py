@@ -13,8 +13,9 @@ Why a light pinch: the thumb pushes the arm toward the base, and the arm's sprin
 (0.1 N·m), so the pinch can only be as firm as ``0.1 / r`` (1.7 N at ``r`` = 6 cm from the hinge) before the arm
 starts to close. That is enough for the 0.2 kg stapler (at friction 1 the pads on the two faces hold about 1.7
 times its weight), and the thumb sits 2 cm from the centre of mass, so the pinch carries little twist. As with
-the pliers (``SpringLimitedPinchExpert``), the expert tightens the pinch until the arm has moved a little, then
-keeps the arm angle between two bounds while it carries the stapler, and only squeezes hard at the goal.
+the pliers (the regulator and stage plan of ``experts.sprung_pinch``), the expert tightens the pinch until the
+arm has moved a little, then keeps the arm angle between two bounds while it carries the stapler, and only
+squeezes hard at the goal.
 
 Stage plan:
 1. ``above``: TCP 8 cm above the grasp pose (computed from the measured tool pose, so the hand follows the
@@ -39,9 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dexcraft_pb.experts.base import Waypoint
-from dexcraft_pb.experts.pliers import GoalTarget, SpringLimitedPinchExpert, raised
-from dexcraft_pb.tasks.base import DexToolTask
+from dexcraft_pb.experts.sprung_pinch import SpringLimitedPinchExpert
 
 # Finger targets (paper order), solved by finger inverse kinematics on the LEAP model for the grasp below: the
 # four pads 8 mm outside their faces (OPEN) and 6 mm past them (CLOSED). Everything points straight down; the
@@ -56,9 +55,6 @@ CLOSED = np.array([1.695, 1.699, 1.694, 1.495, 0.0, 0.002, -0.002, 0.003, 0.016,
 # behind the centre of mass) and all pads 4 mm above the stapler's mid-width.
 GRASP_ROTATION = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]])  # columns: hand x, y, z
 GRASP_ORIGIN = np.array([-0.007, 0.145, -0.0574])
-
-APPROACH_HEIGHT = 0.08
-LIFT_HEIGHT = 0.10
 
 
 def grasp_in_tool() -> np.ndarray:
@@ -82,18 +78,12 @@ class StaplerExpert(SpringLimitedPinchExpert):
     actuate_rate = 0.08
     max_squeeze = 3.0
 
-    def plan(self, env: DexToolTask) -> list[Waypoint]:
-        grasp = env.tool.pose().matrix() @ grasp_in_tool()
-        at_goal = GoalTarget(speed=0.008, rot_speed=0.04)
-        return [
-            Waypoint(raised(grasp, APPROACH_HEIGHT), OPEN, steps=70, speed=0.015, rot_speed=0.08,
-                     tolerance=0.002, name="above"),
-            Waypoint(grasp, OPEN, steps=30, speed=0.008, tolerance=0.001, name="descend", hold=2),
-            Waypoint(grasp, None, steps=40, name="close", hold=40),
-            Waypoint(raised(grasp, LIFT_HEIGHT), None, steps=40, speed=0.006, tolerance=0.002, name="lift"),
-            Waypoint(at_goal.above, None, steps=100, speed=at_goal.speed, rot_speed=at_goal.rot_speed,
-                     tolerance=0.003, name="carry"),
-            Waypoint(at_goal, None, steps=40, speed=at_goal.speed, rot_speed=at_goal.rot_speed, tolerance=0.001,
-                     name="place", hold=5),
-            Waypoint(at_goal, None, steps=60, speed=0.004, rot_speed=0.02, name="actuate", hold=60),
-        ]
+    close_steps = 40
+    lift_steps = 40
+    lift_speed = 0.006
+    carry_steps = 100
+    goal_speed = 0.008
+    goal_rot_speed = 0.04
+
+    def tcp_in_tool(self) -> np.ndarray:
+        return grasp_in_tool()
