@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from dexcraft_pb.pretrain.dexonomy import write_dexonomy_fixture
+from dexcraft_pb.pretrain.dexonomy_fixture import write_dexonomy_fixture
 
 
 @pytest.fixture(scope="session")

@@ -15,16 +15,13 @@ from scipy.spatial.transform import Rotation
 
 from dexcraft_pb.errors import DexcraftError, UnknownNameError
 from dexcraft_pb.pretrain.dexonomy import (
-    NUM_SHADOW_JOINTS,
-    SHADOW_JOINT_LIMITS,
-    SHADOW_JOINT_NAMES,
     GraspFileError,
     GraspFileWarning,
-    HandQpos,
     iter_dexonomy_grasps,
     load_dexonomy_grasp,
     read_npy_dict,
 )
+from dexcraft_pb.pretrain.grasp_record import NUM_SHADOW_JOINTS, SHADOW_JOINT_LIMITS, SHADOW_JOINT_NAMES, HandQpos
 from dexcraft_pb.pretrain.grasp_types import (
     GRASP_TYPES,
     UnknownGraspTypeError,

@@ -22,7 +22,9 @@ import torch
 
 from dexcraft_pb.demos.dataset import STEP_KEYS, DemoDataset
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.pretrain.generator import GenerateConfig, PretrainDataset, generate
+from dexcraft_pb.keys import PretrainStage
+from dexcraft_pb.pretrain.generator import GenerateConfig, generate
+from dexcraft_pb.pretrain.reader import PretrainDataset
 from learning.cli.main import main
 from learning.data.keys import STATE_KEYS
 from learning.data.windows import DemoWindows, state_vector
@@ -219,7 +221,7 @@ def test_approach_only_ends_at_the_grasp(source: Path, tmp_path: Path):
     _generate(source, out, 1, approach_only=True)
     td = PretrainDataset(out, pointcloud=False).stored(0)
     stage = td["stage"].numpy()
-    assert set(np.unique(stage)) == {0, 1}
+    assert set(np.unique(stage)) == {PretrainStage.APPROACH, PretrainStage.CLOSE}  # no LIFT
     assert bool(td["grasp"][-1])  # fingers on the object, which was not lifted
     assert float(td["tool_pose"][0, 2] - td["tool_pose"][-1, 2]) < 0.04  # not knocked off its pedestal
 

@@ -11,16 +11,14 @@ import pytest
 import trimesh
 
 from dexcraft_pb.pretrain.objects import (
-    ANALYTIC_SDF_KINDS,
     DEFAULT_SCALES,
     KINDS,
     PRIMITIVE_KINDS,
-    MeshSDF,
     ProceduralObject,
-    mesh_signed_distance,
     sample_objects,
     sample_params,
 )
+from dexcraft_pb.pretrain.sdf import ANALYTIC_SDF_KINDS, MeshSDF, analytic_sdf, mesh_signed_distance
 
 
 def _object(kind: str, scale: float = 0.07, seed: int = 3) -> ProceduralObject:
@@ -145,6 +143,12 @@ def test_mesh_sdf_signs_at_box_edges_and_corners():
     assert np.all(MeshSDF(mesh)(corners * 0.9) < 0)
     with pytest.raises(ValueError, match="watertight"):
         MeshSDF(trimesh.Trimesh(mesh.vertices, mesh.faces[:-1]))
+
+
+def test_analytic_formulas_cover_exactly_the_analytic_kinds():
+    # The shared formulas (numpy and torch) list their kinds on their own; the object kinds must agree.
+    assert [k for k in KINDS if analytic_sdf(k, _object(k).params) is not None] == list(ANALYTIC_SDF_KINDS)
+    assert set(KINDS) - set(ANALYTIC_SDF_KINDS) == {"convex_hull"}
 
 
 def test_convex_hull_has_no_analytic_sdf():

@@ -9,22 +9,16 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from dexcraft_pb.pretrain.dexonomy import GraspRecord
+from dexcraft_pb.pretrain.attempt import AttemptContext, run_attempt
+from dexcraft_pb.pretrain.grasp_object import GraspObject
+from dexcraft_pb.pretrain.grasp_record import GraspRecord
 from dexcraft_pb.pretrain.grasp_types import UnknownGraspTypeError, g2d_pretrain_types
+from dexcraft_pb.pretrain.hand_model import BOX_POINT_SPACING, ShadowHandModel
 from dexcraft_pb.pretrain.objects import KINDS, ProceduralObject, sample_params
-from dexcraft_pb.pretrain.synth import (
-    BOX_POINT_SPACING,
-    GraspBatch,
-    ShadowHandModel,
-    SynthConfig,
-    SynthReport,
-    sampled_surface_sdf,
-    synthesize_batch,
-    synthesize_grasps,
-    torch_sdf,
-)
+from dexcraft_pb.pretrain.sdf import sampled_surface_sdf, torch_sdf
+from dexcraft_pb.pretrain.synth import GraspBatch, SynthConfig, SynthReport, synthesize_batch, synthesize_grasps
 from dexcraft_pb.pretrain.templates import CONTACT_LINKS, TEMPLATES, grasp_template, power_types
-from dexcraft_pb.pretrain.trajectories import AttemptContext, GraspObject, TrajectoryConfig, run_attempt
+from dexcraft_pb.pretrain.trajectory_config import TrajectoryConfig
 from dexcraft_pb.robots.joint_orders import SHADOW_COUPLED_FINGERS, SHADOW_JOINT_ORDER
 from dexcraft_pb.robots.shadow_model import shadow_joint_limits, shadow_links
 from dexcraft_pb.sim.pose import Pose

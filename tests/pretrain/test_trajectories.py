@@ -16,26 +16,22 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from dexcraft_pb.pretrain.dexonomy import GraspRecord, HandQpos, load_dexonomy_grasp
+from dexcraft_pb.io import write_atomic
+from dexcraft_pb.keys import PretrainStage
+from dexcraft_pb.pretrain.attempt import AttemptContext, PlacementProbe, run_attempt
+from dexcraft_pb.pretrain.dexonomy import load_dexonomy_grasp
+from dexcraft_pb.pretrain.grasp_object import GraspObject
+from dexcraft_pb.pretrain.grasp_record import GraspRecord, HandQpos
 from dexcraft_pb.pretrain.objects import ProceduralObject
+from dexcraft_pb.pretrain.placement import resting_poses
 from dexcraft_pb.pretrain.planner import HandCollisionChecker, PlannerConfig, SE3Planner
-from dexcraft_pb.pretrain.trajectories import (
-    AttemptContext,
-    GraspObject,
-    PlacementProbe,
-    SceneConfig,
-    TrajectoryConfig,
-    hand_keypoints,
-    palm_to_root,
-    resting_poses,
-    run_attempt,
-)
+from dexcraft_pb.pretrain.recorder import hand_keypoints, palm_to_root
+from dexcraft_pb.pretrain.trajectory_config import SceneConfig, TrajectoryConfig
 from dexcraft_pb.robots.joint_orders import SHADOW_JOINT_ORDER, SHADOW_KEYPOINT_LINKS
 from dexcraft_pb.robots.keypoints import shadow_keypoints
 from dexcraft_pb.robots.shadow_floating import ShadowFloating, couple_targets
 from dexcraft_pb.robots.shadow_model import shadow_joint_limits
 from dexcraft_pb.sim.pose import Pose, quat_xyzw_to_wxyz
-from dexcraft_pb.io import write_atomic
 
 # Measured on this model: the cylinder axis along the root x axis, its centre 3 mm off the palm and level with
 # the proximal phalanges; fingers closed past the surface so the motor torque cap sets the grip.
@@ -185,8 +181,10 @@ def test_trajectory_contract(accepted):
         assert steps[key].shape == (length, *shape), key
         assert steps[key].dtype == np.float32 and np.all(np.isfinite(steps[key])), key
     stage = steps["stage"]
-    assert stage[0] == 0 and stage[-1] == 2 and np.all(np.diff(stage) >= 0)
-    assert info["subgoal_frames"] == [int(np.argmax(stage > 0)), int(np.argmax(stage > 1)), length - 1]
+    assert stage.dtype == np.int64 and set(np.unique(stage)) == set(PretrainStage)
+    assert stage[0] == PretrainStage.APPROACH and stage[-1] == PretrainStage.LIFT and np.all(np.diff(stage) >= 0)
+    assert info["subgoal_frames"] == [int(np.argmax(stage > PretrainStage.APPROACH)),
+                                      int(np.argmax(stage > PretrainStage.CLOSE)), length - 1]
     assert np.abs(steps["action"]).max() <= 0.1 + 1e-6  # inside the controller bounds: nothing was clipped
     assert steps["success"][-1] and not steps["success"][:-1].any() and steps["grasp"][-1]
     # The object ends lifted with the hand; the final observation shows it.
@@ -281,7 +279,7 @@ def test_regenerated_clouds_match_the_rendered_ones(context, tmp_path):
     """Clouds re-rendered from the stored state are the clouds the cameras saw while recording."""
     from scipy.spatial import cKDTree
 
-    from dexcraft_pb.pretrain.trajectories import SceneRenderer
+    from dexcraft_pb.pretrain.renderer import SceneRenderer
 
     obj = GraspObject.from_procedural(ProceduralObject("cylinder", {"radius": 0.3, "height": 1.2}, 0.12))
     rng = np.random.default_rng(3)

@@ -1,8 +1,8 @@
-"""Dexonomy grasp files, read into the project's conventions.
+"""Dexonomy grasp files (``.npy`` dicts, layouts v1 and v2), read into the project's :class:`GraspRecord`.
 
 A Dexonomy grasp is one ``.npy`` file holding a pickled Python dict (reference/robot_assets.md §3.3). Its
 hand poses are 29 numbers: the hand root position (metres, world), the root quaternion **w first** (MuJoCo),
-then the 22 Shadow joints in :data:`SHADOW_JOINT_NAMES` order. The hand root is Dexonomy's freejoint body,
+then the 22 Shadow joints in ``SHADOW_JOINT_NAMES`` order. The hand root is Dexonomy's freejoint body,
 0.034 m below ``rh_palm``. Two layouts exist:
 
 - v2 (current API): ``tmpl_name``, ``hand_name``, ``scene_path`` (a scene-cfg ``.npy``), ``obj_pose`` (7,)
@@ -11,13 +11,14 @@ then the 22 Shadow joints in :data:`SHADOW_JOINT_NAMES` order. The hand root is 
 - v1 (legacy dataset): ``hand_template_name``, ``hand_type``, an inline ``scene_cfg`` dict naming its object
   by ``interest_obj_name``, and unbatched (29,) qpos arrays.
 
-:func:`load_dexonomy_grasp` turns either into a :class:`GraspRecord`: quaternions xyzw
+:func:`load_dexonomy_grasp` turns either into a ``GraspRecord``: quaternions xyzw
 (``dexcraft_pb.sim.pose``), plain float64 arrays, read-only. Every problem with a file raises one
 :class:`GraspFileError` that names the file and the problem. Keys other than the documented ones are never
 read.
 
 The pregrasp rows are ordered as Dexonomy stores them: from the farthest, most open pose (row 0) toward the
-grasp (row K-1); a trajectory visits pregrasp[0..K-1], then grasp, then squeeze.
+grasp (row K-1); a trajectory visits pregrasp[0..K-1], then grasp, then squeeze. Small datasets in this
+format for tests come from :mod:`~dexcraft_pb.pretrain.dexonomy_fixture`.
 """
 
 from __future__ import annotations
@@ -31,22 +32,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.pretrain.grasp_types import GRASP_TYPES, GraspType, UnknownGraspTypeError, grasp_type
-from dexcraft_pb.robots.joint_orders import SHADOW_JOINT_ORDER
-from dexcraft_pb.robots.shadow_model import shadow_joint_limits
-from dexcraft_pb.sim.pose import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+from dexcraft_pb.pretrain.grasp_record import DEFAULT_OBJECT_MASS, NUM_SHADOW_JOINTS, GraspRecord, HandQpos
+from dexcraft_pb.pretrain.grasp_types import UnknownGraspTypeError, grasp_type
+from dexcraft_pb.sim.pose import quat_wxyz_to_xyzw
 
-# Joint order and ranges are the robot model's (defined once in dexcraft_pb.robots).
-SHADOW_JOINT_NAMES: tuple[str, ...] = SHADOW_JOINT_ORDER
-SHADOW_JOINT_LIMITS: tuple[tuple[float, float], ...] = tuple(shadow_joint_limits()[name] for name in SHADOW_JOINT_ORDER)
-
-
-NUM_SHADOW_JOINTS = 22
 QPOS_WIDTH = 7 + NUM_SHADOW_JOINTS
-DEFAULT_OBJECT_MASS = 0.1  # kg, Dexonomy's default when a scene cfg gives none
 QUAT_NORMALIZE_TOL = 1e-3  # |norm - 1| up to this: float32 round-off, normalised silently
 QUAT_REJECT_TOL = 1e-2  # beyond this the file is wrong; in between it is normalised with a warning
 
@@ -62,138 +54,6 @@ class GraspFileError(DexcraftError, ValueError):
 
 class GraspFileWarning(UserWarning):
     """Something in a grasp file was repaired (e.g. a quaternion normalised) rather than rejected."""
-
-
-@dataclass(frozen=True, eq=False)
-class HandQpos:
-    """Floating Shadow hand configurations, one or a batch (leading axes ``...``).
-
-    Attributes:
-        root_pos: (..., 3) hand-root position in metres, world frame (Dexonomy's root, 0.034 m below the
-            palm).
-        root_quat_xyzw: (..., 4) unit quaternion of the hand root, xyzw.
-        joints: (..., 22) joint angles in radians, :data:`SHADOW_JOINT_NAMES` order.
-    """
-
-    root_pos: np.ndarray
-    root_quat_xyzw: np.ndarray
-    joints: np.ndarray
-
-    def __post_init__(self) -> None:
-        pos = _frozen(self.root_pos)
-        quat = _frozen(self.root_quat_xyzw)
-        joints = _frozen(self.joints)
-        lead = pos.shape[:-1]
-        if pos.shape[-1:] != (3,) or quat.shape != (*lead, 4) or joints.shape != (*lead, NUM_SHADOW_JOINTS):
-            raise ValueError(
-                f"HandQpos shapes must be (...,3), (...,4), (...,22); got {pos.shape}, {quat.shape}, "
-                f"{joints.shape}"
-            )
-        object.__setattr__(self, "root_pos", pos)
-        object.__setattr__(self, "root_quat_xyzw", quat)
-        object.__setattr__(self, "joints", joints)
-
-    @classmethod
-    def from_dexonomy_qpos(cls, qpos: np.ndarray) -> HandQpos:
-        """From (..., 29) Dexonomy qpos (xyz, quaternion wxyz, 22 joints); the quaternion is normalised."""
-        qpos = np.asarray(qpos, dtype=np.float64)
-        quat = quat_wxyz_to_xyzw(qpos[..., 3:7])
-        quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-        return cls(qpos[..., :3], quat, qpos[..., 7:])
-
-    def to_dexonomy_qpos(self) -> np.ndarray:
-        """(..., 29) in Dexonomy's layout (quaternion wxyz)."""
-        return np.concatenate([self.root_pos, quat_xyzw_to_wxyz(self.root_quat_xyzw), self.joints], axis=-1)
-
-    @property
-    def batch_shape(self) -> tuple[int, ...]:
-        return self.root_pos.shape[:-1]
-
-    def __len__(self) -> int:
-        if not self.batch_shape:
-            raise TypeError("an unbatched HandQpos has no length")
-        return self.batch_shape[0]
-
-    def __getitem__(self, index: int | slice | None) -> HandQpos:
-        return HandQpos(self.root_pos[index], self.root_quat_xyzw[index], self.joints[index])
-
-    def root_matrix(self) -> np.ndarray:
-        """(..., 4, 4) homogeneous hand-root transforms."""
-        out = np.zeros((*self.batch_shape, 4, 4))
-        out[..., :3, :3] = (
-            Rotation.from_quat(self.root_quat_xyzw.reshape(-1, 4))
-            .as_matrix()
-            .reshape(*self.batch_shape, 3, 3)
-        )
-        out[..., :3, 3] = self.root_pos
-        out[..., 3, 3] = 1.0
-        return out
-
-
-@dataclass(frozen=True, eq=False)
-class GraspRecord:
-    """One Dexonomy grasp in the project's conventions (metres, radians, quaternions xyzw).
-
-    Attributes:
-        source_path: the grasp file.
-        format_version: 2 (current API) or 1 (legacy dataset layout).
-        hand_name: the file's hand name (``"shadow"``), or None when the file gives none.
-        grasp_type_id: GRASP-taxonomy number, 1..33.
-        grasp_type_name: Dexonomy template name, e.g. ``"1_Large_Diameter"``.
-        pregrasp: (K,) batch, ordered from the farthest/most open pose toward the grasp.
-        grasp: the grasp pose (unbatched).
-        squeeze: the grasp with joints pushed further into the object (unbatched).
-        object_pos: (3,) object position, world frame.
-        object_quat_xyzw: (4,) object orientation.
-        object_scale: (3,) scale applied to the object mesh.
-        object_mass: kg (the scene cfg's, else Dexonomy's default 0.1).
-        object_name: the scene cfg's name for the object, when known.
-        scene_path: the scene-cfg file, when it was found (v2 only).
-        object_mesh_path: the object's mesh file, when the scene cfg names one that exists.
-    """
-
-    source_path: Path
-    format_version: int
-    hand_name: str | None
-    grasp_type_id: int
-    grasp_type_name: str
-    pregrasp: HandQpos
-    grasp: HandQpos
-    squeeze: HandQpos
-    object_pos: np.ndarray
-    object_quat_xyzw: np.ndarray
-    object_scale: np.ndarray
-    object_mass: float = DEFAULT_OBJECT_MASS
-    object_name: str | None = None
-    scene_path: Path | None = None
-    object_mesh_path: Path | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("object_pos", "object_quat_xyzw", "object_scale"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
-
-    def __repr__(self) -> str:  # the arrays would drown a log line
-        return (
-            f"GraspRecord({self.grasp_type_name}, K={self.num_pregrasp}, v{self.format_version}, "
-            f"object={self.object_name}, file={str(self.source_path)!r})"
-        )
-
-    @property
-    def grasp_type(self) -> GraspType:
-        return grasp_type(self.grasp_type_id)
-
-    @property
-    def num_pregrasp(self) -> int:
-        return len(self.pregrasp)
-
-    def keyframes(self) -> HandQpos:
-        """(K + 2,) batch: the pregrasp rows, then grasp, then squeeze."""
-        parts = (self.pregrasp, self.grasp[None], self.squeeze[None])
-        return HandQpos(
-            np.concatenate([p.root_pos for p in parts]),
-            np.concatenate([p.root_quat_xyzw for p in parts]),
-            np.concatenate([p.joints for p in parts]),
-        )
 
 
 # --------------------------------------------------------------------------------------------- reading files
@@ -262,14 +122,6 @@ def read_npy_dict(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise GraspFileError(path, f"not a Dexonomy dict file: it holds a {type(value).__name__}")
     return value
 
-
-# --------------------------------------------------------------------------------------------- validation
-
-
-def _frozen(value: np.ndarray) -> np.ndarray:
-    out = np.array(value, dtype=np.float64, copy=True)
-    out.setflags(write=False)
-    return out
 
 
 def _require(data: Mapping[str, Any], key: str, path: Path) -> Any:
@@ -535,137 +387,3 @@ def iter_dexonomy_grasps(
         yield record
 
 
-# --------------------------------------------------------------------------------------------- fixtures
-
-
-def _random_quat_wxyz(rng: np.random.Generator) -> np.ndarray:
-    q = rng.normal(size=4)
-    return q / np.linalg.norm(q)
-
-
-def _fixture_hand(
-    rng: np.random.Generator, object_centre: np.ndarray, k_pregrasp: int
-) -> dict[str, np.ndarray]:
-    """Plausible pregrasp/grasp/squeeze qpos: palm (root -y) facing the object, fingers closing over time."""
-    lo, hi = np.array(SHADOW_JOINT_LIMITS).T
-    quat_wxyz = _random_quat_wxyz(rng)
-    rot = Rotation.from_quat(quat_wxyz_to_xyzw(quat_wxyz)).as_matrix()
-    palm_normal = -rot[:, 1]  # palm contact side of the root frame, in world
-    grasp_joints = lo + (hi - lo) * rng.uniform(0.3, 0.6, size=NUM_SHADOW_JOINTS)
-    squeeze_joints = np.clip(grasp_joints + 0.05 * (hi - lo), lo, hi)
-    open_joints = lo + (hi - lo) * 0.1
-    grasp_pos = object_centre - 0.06 * palm_normal - 0.05 * rot[:, 2]
-    rows = []
-    for i in range(k_pregrasp):  # farthest first, as Dexonomy stores them
-        t = i / max(k_pregrasp, 1)
-        pos = grasp_pos - (0.04 * (1.0 - t)) * palm_normal
-        joints = open_joints + t * (grasp_joints - open_joints)
-        rows.append(np.concatenate([pos, quat_wxyz, joints]))
-    grasp = np.concatenate([grasp_pos, quat_wxyz, grasp_joints])
-    squeeze = np.concatenate([grasp_pos, quat_wxyz, squeeze_joints])
-    as32 = np.float32
-    return {
-        "pregrasp_qpos": np.array(rows, dtype=as32),
-        "grasp_qpos": grasp.astype(as32)[None],
-        "squeeze_qpos": squeeze.astype(as32)[None],
-    }
-
-
-def write_dexonomy_fixture(
-    directory: str | os.PathLike[str], n: int = 4, seed: int = 0, version: int = 2
-) -> list[Path]:
-    """Write a tiny Dexonomy-format dataset and return its grasp files (sorted).
-
-    Layout (paths in the files are relative, as in Dexonomy's releases)::
-
-        directory/object/fixture_cylinder/mesh/simplified.obj              unit-size mesh (trimesh)
-        directory/object/fixture_cylinder/scene_cfg/floating/scale008.npy  scene cfg dict
-        directory/grasp/<tmpl_name>/fixture_cylinder/floating/scale008_<i>.npy
-
-    Grasp types cycle through the 31 the paper uses. ``version=1`` writes the legacy layout instead (inline
-    scene cfg, unbatched qpos, legacy key names).
-    """
-    import trimesh  # local: only fixtures and object code need it
-
-    from dexcraft_pb.io import write_atomic
-
-    if version not in (1, 2):
-        raise ValueError(f"version must be 1 or 2, got {version}")
-    if n < 0:
-        raise ValueError(f"n must be >= 0, got {n}")
-    root = Path(directory)
-    rng = np.random.default_rng(seed)
-    obj_id, scale = "fixture_cylinder", 0.08
-    mesh = trimesh.creation.cylinder(radius=0.3, height=1.0, sections=32)
-    mesh_path = root / "object" / obj_id / "mesh" / "simplified.obj"
-    write_atomic(mesh_path, trimesh.exchange.obj.export_obj(mesh, include_normals=False))
-    scene_rel = Path("object") / obj_id / "scene_cfg" / "floating" / f"scale{round(scale * 100):03d}.npy"
-    scene_entry = {
-        "type": "rigid_object" if version == 2 else "rigid_mesh",
-        "file_path": os.path.relpath(mesh_path, (root / scene_rel).parent),
-        "scale": np.full(3, scale),
-        "pose": np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]),
-    }
-    scene_cfg: dict[str, Any] = {"scene": {obj_id: scene_entry}, "scene_id": f"floating_{obj_id}_scale008"}
-    if version == 2:
-        scene_cfg["task"] = {"type": "force_closure", "obj_name": obj_id}
-        (root / scene_rel).parent.mkdir(parents=True, exist_ok=True)
-        np.save(root / scene_rel, scene_cfg, allow_pickle=True)
-    else:
-        scene_entry["file_path"] = str(mesh_path.relative_to(root))  # legacy: relative to the dataset root
-        scene_cfg["interest_obj_name"] = obj_id
-
-    paper_types = [gt for gt in GRASP_TYPES if gt.in_g2d_pretrain]
-    obj_pose = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=np.float32)
-    paths = []
-    for i in range(n):
-        gt = paper_types[i % len(paper_types)]
-        hand = _fixture_hand(rng, obj_pose[:3].astype(np.float64), k_pregrasp=int(rng.integers(2, 6)))
-        n_contacts = 3
-        contacts = np.concatenate(
-            [rng.normal(scale=0.02, size=(n_contacts, 3)), np.tile([0, 0, 1.0], (3, 1))], 1
-        )
-        cbody = ["rh_ffdistal", "rh_mfdistal", "rh_thdistal"]
-        if version == 2:
-            record: dict[str, Any] = {
-                "hand_name": "shadow",
-                "tmpl_name": gt.name,
-                "scene_path": str(scene_rel),
-                "obj_pose": obj_pose,
-                "obj_scale": np.full(3, scale, dtype=np.float32),
-                "hand_cbody": cbody,
-                "required_cbody": [[b] for b in cbody],
-                "hand_cpn_w": contacts.astype(np.float32),
-                "obj_cpn_w": contacts.astype(np.float32),
-                "ext_center": np.zeros(3, dtype=np.float32),
-                "ext_wrench": np.ones(6, dtype=np.float32),
-                "n_evo": 1,
-                "ho_c": {
-                    "bn1": cbody,
-                    "pos": contacts[:, :3].astype(np.float32),
-                    "normal": contacts[:, 3:].astype(np.float32),
-                    "dist": np.zeros(n_contacts, dtype=np.float32),
-                    "wrench": np.zeros((n_contacts, 6), dtype=np.float32),
-                },
-                **hand,
-            }
-        else:
-            record = {
-                "hand_type": "shadow",
-                "hand_template_name": gt.name,
-                "evolution_num": 1,
-                "hand_worldframe_contacts": contacts.astype(np.float32),
-                "hand_contact_body_names": cbody,
-                "necessary_contact_body_names": [[b] for b in cbody],
-                "obj_worldframe_contacts": contacts.astype(np.float32),
-                "obj_gravity_center": np.zeros(3, dtype=np.float32),
-                "scene_cfg": scene_cfg,
-                "grasp_qpos": hand["grasp_qpos"][0],
-                "squeeze_qpos": hand["squeeze_qpos"][0],
-                "pregrasp_qpos": hand["pregrasp_qpos"][0],
-            }
-        out = root / "grasp" / gt.name / obj_id / "floating" / f"scale008_{i:03d}.npy"
-        out.parent.mkdir(parents=True, exist_ok=True)
-        np.save(out, record, allow_pickle=True)
-        paths.append(out)
-    return sorted(paths)

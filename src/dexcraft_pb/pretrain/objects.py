@@ -1,4 +1,4 @@
-"""Procedural objects for the built-in grasp synthesizer: meshes, surface samples, signed distances, bodies.
+"""Procedural objects for the built-in grasp synthesizer: kinds, proportions, meshes, surface samples, bodies.
 
 A :class:`ProceduralObject` is a shape kind, its proportions (``params``) and a ``scale``: the largest
 bounding-box extent of the object in metres (a hand grasps things of about 2-12 cm). Only the ratios of the
@@ -8,18 +8,8 @@ signed distance, the surface samples and the PyBullet body all share that frame.
 Kinds: ``box``, ``cylinder`` (axis z), ``sphere``, ``capsule`` (axis z), ``cone`` (axis z, apex up),
 ``torus`` (axis z), ``handle`` (a torus segment with round ends, in the xy-plane) and ``convex_hull`` (random
 points in an ellipsoid, along its principal axes). All but ``convex_hull`` have an exact analytic signed
-distance; every kind has the mesh one.
-
-Signed distances are in metres, negative inside. Measured speed (one core, Xeon CI-class machine, 1e4 points
-uniform in a cube 1.5x the object's extent; near-surface points are about 2x faster for the mesh method):
-
-- analytic (every kind but ``convex_hull``): 1e7-4e7 points/s. This is what an optimiser should call.
-- :class:`MeshSDF`, any watertight mesh: 5e3-1.5e5 points/s (slowest for meshes with long sliver faces such
-  as trimesh's cylinder and capsule sides; fastest for small convex hulls), after 2-9 ms of set-up. Exact:
-  trimesh's point-to-triangle closest points over the faces a KD-tree cannot rule out, signs from
-  angle-weighted pseudo-normals, and the face planes alone for points inside a convex mesh.
-- trimesh itself: ``trimesh.proximity.signed_distance`` needs the ``rtree`` package, which the pinned stack
-  does not include; its brute-force ``closest_point_naive`` gives 1e3-1.4e4 points/s, unsigned.
+distance; every kind has the mesh one (both in :mod:`~dexcraft_pb.pretrain.sdf`, with their measured speeds).
+The kinds' raw meshes are built by :mod:`~dexcraft_pb.pretrain.object_meshes`.
 """
 
 from __future__ import annotations
@@ -27,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import math
 import tempfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -36,15 +26,15 @@ from typing import Any, Literal
 
 import numpy as np
 import trimesh
-from scipy.spatial import cKDTree
 
 from dexcraft_pb.io import write_atomic
+from dexcraft_pb.pretrain.grasp_record import DEFAULT_OBJECT_MASS
+from dexcraft_pb.pretrain.object_meshes import construction_mesh
+from dexcraft_pb.pretrain.sdf import ANALYTIC_SDF_KINDS, NUMPY_OPS, MeshSDF, object_frame_sdf
 
 KINDS: tuple[str, ...] = ("box", "cylinder", "sphere", "capsule", "cone", "torus", "handle", "convex_hull")
 PRIMITIVE_KINDS: tuple[str, ...] = ("box", "cylinder", "sphere", "capsule")  # URDF/PyBullet has these shapes
-ANALYTIC_SDF_KINDS: tuple[str, ...] = KINDS[:-1]
 DEFAULT_SCALES: tuple[float, ...] = (0.02, 0.04, 0.06, 0.08, 0.10, 0.12)  # metres, largest extent
-DEFAULT_MASS = 0.1  # kg, as Dexonomy
 
 _PARAM_NAMES: Mapping[str, tuple[str, ...]] = MappingProxyType(
     {
@@ -59,285 +49,6 @@ _PARAM_NAMES: Mapping[str, tuple[str, ...]] = MappingProxyType(
     }
 )
 _MAX_HANDLE_ANGLE = 1.5 * math.pi  # beyond this the round ends of a thick handle could meet
-
-SdfFn = Callable[[np.ndarray], np.ndarray]
-
-
-# --------------------------------------------------------------------------------------------- raw shapes
-
-
-def _tube_mesh(
-    centres: np.ndarray,
-    radial: np.ndarray,
-    radius: float,
-    *,
-    n_ring: int,
-    closed: bool,
-    per_piece: int,
-    n_cap: int = 6,
-) -> tuple[trimesh.Trimesh, list[np.ndarray]]:
-    """A sphere-swept curve in the xy-plane (rings around ``centres``), optionally closed into a loop.
-
-    Open tubes get hemispherical end caps. Returns the mesh and the vertex sets of its convex pieces: groups
-    of ``per_piece`` consecutive tube segments, the end caps joined to the first and last group.
-    """
-    z = np.array([0.0, 0.0, 1.0])
-    beta = np.linspace(0.0, 2.0 * math.pi, n_ring, endpoint=False)
-    ring_dirs = np.cos(beta)[None, :, None] * radial[:, None, :] + np.sin(beta)[None, :, None] * z
-    rings = [centres[i] + radius * ring_dirs[i] for i in range(len(centres))]
-    start_cap: list[np.ndarray] = []
-    end_cap: list[np.ndarray] = []
-    poles: list[np.ndarray] = []
-    if not closed:
-        for end, sign in ((0, -1.0), (-1, 1.0)):
-            tangent = centres[1] - centres[0] if end == 0 else centres[-1] - centres[-2]
-            outward = sign * tangent / np.linalg.norm(tangent)
-            cap = []
-            for k in range(1, n_cap):
-                gamma = k * (math.pi / 2) / n_cap
-                along = centres[end] + radius * math.sin(gamma) * outward
-                cap.append(along + radius * math.cos(gamma) * ring_dirs[end])
-            poles.append(centres[end] + radius * outward)
-            (start_cap if end == 0 else end_cap).extend(cap)
-        start_cap.reverse()  # pole side first
-    sequence = [*start_cap, *rings, *end_cap]
-    verts = [np.asarray(v) for v in sequence]
-    vertices = np.concatenate(verts)
-    n_seq = len(sequence)
-    faces = []
-    b = np.arange(n_ring)
-    b1 = (b + 1) % n_ring
-    for i in range(n_seq - 1 + int(closed)):
-        a0, a1 = i * n_ring, ((i + 1) % n_seq) * n_ring
-        faces.append(np.stack([a0 + b, a1 + b, a1 + b1], 1))
-        faces.append(np.stack([a0 + b, a1 + b1, a0 + b1], 1))
-    if not closed:
-        p0, p1 = len(vertices), len(vertices) + 1
-        vertices = np.concatenate([vertices, poles[0][None], poles[1][None]])
-        last = (n_seq - 1) * n_ring
-        faces.append(np.stack([np.full(n_ring, p0), b, b1], 1))
-        faces.append(np.stack([last + b, np.full(n_ring, p1), last + b1], 1))
-    # process=False keeps the vertex order, which the piece indices below rely on; nothing needs merging
-    mesh = trimesh.Trimesh(vertices, np.concatenate(faces), process=False)
-    if mesh.volume < 0:
-        mesh.invert()
-    offset = len(start_cap)
-    ring_index = [np.arange((offset + i) * n_ring, (offset + i + 1) * n_ring) for i in range(len(rings))]
-    if not closed:
-        ring_index[0] = np.concatenate([ring_index[0], np.arange(offset * n_ring), [p0]])
-        tail = np.arange((offset + len(rings)) * n_ring, n_seq * n_ring)
-        ring_index[-1] = np.concatenate([ring_index[-1], tail, [p1]])
-    n = len(ring_index)
-    stop = n if closed else n - 1
-    pieces = []
-    for start in range(0, stop, per_piece):
-        group = [ring_index[(start + j) % n] for j in range(min(per_piece, stop - start) + 1)]
-        pieces.append(vertices[np.concatenate(group)])
-    return mesh, pieces
-
-
-def _arc_frames(radius: float, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    radial = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)
-    return radius * radial, radial
-
-
-def _hull_points(params: Mapping[str, float]) -> np.ndarray:
-    rng = np.random.default_rng(int(params["seed"]))
-    dirs = rng.normal(size=(int(params["num_points"]), 3))
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    radii = rng.uniform(0.6, 1.0, size=(len(dirs), 1))  # some points inside the ellipsoid: irregular hulls
-    return dirs * radii * np.array([params["x"], params["y"], params["z"]]) / 2
-
-
-def _raw_shape(kind: str, p: Mapping[str, float]) -> tuple[trimesh.Trimesh, list[np.ndarray] | None]:
-    """Mesh in the kind's construction frame, plus convex piece vertex sets when one hull is not enough."""
-    if kind == "box":
-        return trimesh.creation.box(extents=(p["x"], p["y"], p["z"])), None
-    if kind == "sphere":
-        return trimesh.creation.icosphere(subdivisions=3, radius=p["radius"]), None
-    if kind == "cylinder":
-        return trimesh.creation.cylinder(radius=p["radius"], height=p["height"], sections=64), None
-    if kind == "capsule":
-        return trimesh.creation.capsule(height=p["length"], radius=p["radius"], count=[32, 16]), None
-    if kind == "cone":
-        return trimesh.creation.cone(radius=p["radius"], height=p["height"], sections=64), None
-    if kind == "torus":
-        centres, radial = _arc_frames(p["major_radius"], np.linspace(0, 2 * math.pi, 64, endpoint=False))
-        return _tube_mesh(centres, radial, p["minor_radius"], n_ring=24, closed=True, per_piece=4)
-    if kind == "handle":
-        half = p["arc_angle"] / 2
-        n_pieces = max(3, math.ceil(p["arc_angle"] / (math.pi / 8)))
-        centres, radial = _arc_frames(p["arc_radius"], np.linspace(-half, half, 4 * n_pieces + 1))
-        return _tube_mesh(centres, radial, p["tube_radius"], n_ring=24, closed=False, per_piece=4)
-    if kind == "convex_hull":
-        return trimesh.convex.convex_hull(_hull_points(p)), None
-    raise ValueError(f"unknown object kind {kind!r}")
-
-
-# --------------------------------------------------------------------------------------------- analytic SDFs
-
-
-def _segment_2d_distance(
-    px: np.ndarray, pz: np.ndarray, a: tuple[float, float], b: tuple[float, float]
-) -> np.ndarray:
-    ax, az = a
-    dx, dz = b[0] - ax, b[1] - az
-    t = np.clip(((px - ax) * dx + (pz - az) * dz) / (dx * dx + dz * dz), 0.0, 1.0)
-    return np.hypot(px - ax - t * dx, pz - az - t * dz)
-
-
-def _raw_sdf(kind: str, p: Mapping[str, float]) -> SdfFn | None:
-    """Exact signed distance in the construction frame of :func:`_raw_shape` (negative inside)."""
-    if kind == "box":
-        half = np.array([p["x"], p["y"], p["z"]]) / 2
-
-        def box(x: np.ndarray) -> np.ndarray:
-            q = np.abs(x) - half
-            return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
-
-        return box
-    if kind == "sphere":
-        return lambda x: np.linalg.norm(x, axis=1) - p["radius"]
-    if kind == "cylinder":
-        r, hh = p["radius"], p["height"] / 2
-
-        def cylinder(x: np.ndarray) -> np.ndarray:
-            d = np.stack([np.hypot(x[:, 0], x[:, 1]) - r, np.abs(x[:, 2]) - hh], 1)
-            return np.minimum(d.max(axis=1), 0.0) + np.linalg.norm(np.maximum(d, 0.0), axis=1)
-
-        return cylinder
-    if kind == "capsule":
-        r, hl = p["radius"], p["length"] / 2
-        return lambda x: np.hypot(np.hypot(x[:, 0], x[:, 1]), np.maximum(np.abs(x[:, 2]) - hl, 0.0)) - r
-    if kind == "cone":
-        r, h = p["radius"], p["height"]
-
-        def cone(x: np.ndarray) -> np.ndarray:
-            rho, z = np.hypot(x[:, 0], x[:, 1]), x[:, 2]
-            dist = np.minimum(_segment_2d_distance(rho, z, (0.0, 0.0), (r, 0.0)),
-                              _segment_2d_distance(rho, z, (r, 0.0), (0.0, h)))  # fmt: skip
-            inside = (z >= 0.0) & (z <= h) & (rho <= r * (1.0 - z / h))
-            return np.where(inside, -dist, dist)
-
-        return cone
-    if kind == "torus":
-        big, small = p["major_radius"], p["minor_radius"]
-        return lambda x: np.hypot(np.hypot(x[:, 0], x[:, 1]) - big, x[:, 2]) - small
-    if kind == "handle":
-        big, small, half = p["arc_radius"], p["tube_radius"], p["arc_angle"] / 2
-        ends = big * np.array([[math.cos(half), math.sin(half), 0.0], [math.cos(half), -math.sin(half), 0.0]])
-
-        def handle(x: np.ndarray) -> np.ndarray:
-            # nearest point of the arc: straight out from the axis when within the arc's angles, else an end
-            rho = np.hypot(x[:, 0], x[:, 1])
-            on_arc = np.abs(np.arctan2(x[:, 1], x[:, 0])) <= half
-            to_arc = np.hypot(rho - big, x[:, 2])
-            to_end = np.minimum(np.linalg.norm(x - ends[0], axis=1), np.linalg.norm(x - ends[1], axis=1))
-            return np.where(on_arc, to_arc, to_end) - small
-
-        return handle
-    return None
-
-
-# --------------------------------------------------------------------------------------------- mesh SDF
-
-
-class MeshSDF:
-    """Exact signed distance to a watertight triangle mesh, metres, negative inside.
-
-    Distances: trimesh's point-to-triangle closest points, restricted to faces a KD-tree over face centroids
-    cannot rule out. Signs: the angle-weighted pseudo-normal of the closest face, edge or vertex (exact for a
-    closed, consistently wound mesh). Build once per mesh; calls are read-only.
-    """
-
-    def __init__(self, mesh: trimesh.Trimesh) -> None:
-        if not mesh.is_watertight:
-            raise ValueError("MeshSDF needs a watertight mesh (the inside must be defined)")
-        self._triangles = np.asarray(mesh.triangles, dtype=np.float64)
-        centroids = self._triangles.mean(axis=1)
-        self._centroids = centroids
-        self._radius = np.linalg.norm(self._triangles - centroids[:, None], axis=2).max(axis=1)
-        self._max_radius = float(self._radius.max())
-        self._tree = cKDTree(centroids)
-        face_normals = np.asarray(mesh.face_normals)
-        vertex_normals = np.zeros((len(mesh.vertices), 3))
-        np.add.at(vertex_normals, mesh.faces, face_normals[:, None, :] * mesh.face_angles[:, :, None])
-        edge_normals = np.zeros((len(mesh.edges_unique), 3))
-        np.add.at(edge_normals, mesh.faces_unique_edges, face_normals[:, None, :])
-        # Inside a convex mesh the distance is exactly the smallest distance to a face plane: no search.
-        self._convex = bool(mesh.is_convex)
-        self._plane_offset = np.einsum("ij,ij->i", face_normals, self._triangles[:, 0])
-        self._faces = np.asarray(mesh.faces)
-        self._face_edges = np.asarray(mesh.faces_unique_edges)
-        self._face_normals = face_normals
-        self._vertex_normals = vertex_normals
-        self._edge_normals = edge_normals
-
-    def _closest(self, points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        closest = trimesh.triangles.closest_point(self._triangles[faces], points)
-        return closest, np.linalg.norm(points - closest, axis=1)
-
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        """(N,) signed distances of (N, 3) points."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        out = np.empty(len(points))
-        chunk = max(256, 2**21 // len(self._triangles))  # bounds the (chunk, faces) temporaries
-        for start in range(0, len(points), chunk):
-            out[start : start + chunk] = self._query(points[start : start + chunk])
-        return out
-
-    def _query(self, points: np.ndarray) -> np.ndarray:
-        if not self._convex:
-            return self._search(points)
-        plane = (points @ self._face_normals.T - self._plane_offset).max(axis=1)
-        out = plane.copy()
-        outside = plane > 0
-        if outside.any():
-            out[outside] = self._search(points[outside])
-        return out
-
-    def _search(self, points: np.ndarray) -> np.ndarray:
-        n = len(points)
-        k = min(4, len(self._triangles))
-        _, near = self._tree.query(points, k=k)
-        near = near.reshape(n, k)
-        _, d_near = self._closest(np.repeat(points, k, axis=0), near.ravel())
-        bound = d_near.reshape(n, k).min(axis=1) * (1 + 1e-9) + 1e-12
-        # every face within `bound` has its centroid within bound + its own radius
-        balls = self._tree.query_ball_point(points, bound + self._max_radius, return_sorted=False)
-        counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=n)
-        face_idx = np.fromiter((f for b in balls for f in b), dtype=np.int64, count=int(counts.sum()))
-        point_idx = np.repeat(np.arange(n), counts)
-        gap = np.linalg.norm(points[point_idx] - self._centroids[face_idx], axis=1) - self._radius[face_idx]
-        keep = gap <= bound[point_idx]
-        point_idx, face_idx = point_idx[keep], face_idx[keep]
-        closest, dist = self._closest(points[point_idx], face_idx)
-        order = np.lexsort((dist, point_idx))
-        _, first = np.unique(point_idx[order], return_index=True)
-        best = order[first]
-        face, closest, dist = face_idx[best], closest[best], dist[best]
-        return np.where(self._side(points, face, closest) < 0, -dist, dist)
-
-    def _side(self, points: np.ndarray, face: np.ndarray, closest: np.ndarray) -> np.ndarray:
-        bary = trimesh.triangles.points_to_barycentric(self._triangles[face], closest)
-        on_zero = bary < 1e-7
-        n_zero = on_zero.sum(axis=1)
-        normal = self._face_normals[face].copy()
-        edge_rows = np.flatnonzero(n_zero == 1)
-        if len(edge_rows):
-            opposite = np.argmax(on_zero[edge_rows], axis=1)  # the vertex the edge does not touch
-            edges = self._face_edges[face[edge_rows], (opposite + 1) % 3]
-            normal[edge_rows] = self._edge_normals[edges]
-        vertex_rows = np.flatnonzero(n_zero >= 2)
-        if len(vertex_rows):
-            corner = np.argmax(bary[vertex_rows], axis=1)
-            normal[vertex_rows] = self._vertex_normals[self._faces[face[vertex_rows], corner]]
-        return np.einsum("ij,ij->i", points - closest, normal)
-
-
-def mesh_signed_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    """(N,) signed distance, metres, negative inside; builds a :class:`MeshSDF` (keep one to query often)."""
-    return MeshSDF(mesh)(points)
 
 
 # --------------------------------------------------------------------------------------------- the object
@@ -396,7 +107,7 @@ class ProceduralObject:
     kind: str
     params: Mapping[str, float]
     scale: float
-    mass: float = DEFAULT_MASS
+    mass: float = DEFAULT_OBJECT_MASS
 
     def __post_init__(self) -> None:
         params = _checked_params(self.kind, self.params)
@@ -422,7 +133,7 @@ class ProceduralObject:
 
     @cached_property
     def _built(self) -> _Built:
-        raw, raw_pieces = _raw_shape(self.kind, self.params)
+        raw, raw_pieces = construction_mesh(self.kind, self.params)
         if self.kind == "convex_hull":
             # A random hull has no natural axes: use its principal axes, so the inertia tensor is diagonal and
             # PyBullet's body frame (its inertial frame) is the object frame.
@@ -459,6 +170,15 @@ class ProceduralObject:
         return tensor
 
     @property
+    def construction_frame(self) -> tuple[float, np.ndarray]:
+        """(metres per construction unit, centre of mass in construction units).
+
+        The object frame is the kind's construction frame (:mod:`~dexcraft_pb.pretrain.object_meshes`, where the
+        analytic distances are written) shifted to the centre of mass and scaled by the first number.
+        """
+        return self._built.factor, self._built.com
+
+    @property
     def has_analytic_sdf(self) -> bool:
         return self.kind in ANALYTIC_SDF_KINDS
 
@@ -475,11 +195,11 @@ class ProceduralObject:
             return self._mesh_sdf(points)
         if method not in ("auto", "analytic"):
             raise ValueError(f"method must be auto, analytic or mesh, got {method!r}")
-        raw = _raw_sdf(self.kind, self.params)
-        if raw is None:
+        factor, com = self.construction_frame
+        sdf = object_frame_sdf(self.kind, self.params, factor, com, NUMPY_OPS)
+        if sdf is None:
             raise ValueError(f"{self.kind} has no analytic signed distance; use method='mesh'")
-        built = self._built
-        return raw(points / built.factor + built.com) * built.factor
+        return sdf(points)
 
     def sample_surface(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """``n`` area-uniform surface points (n, 3) and outward unit normals (n, 3), object frame.
@@ -687,7 +407,7 @@ def sample_objects(
     rng: np.random.Generator,
     scales: Sequence[float] = DEFAULT_SCALES,
     kinds: Sequence[str] = KINDS,
-    mass: float = DEFAULT_MASS,
+    mass: float = DEFAULT_OBJECT_MASS,
 ) -> list[ProceduralObject]:
     """``n`` objects: kinds in turn (so every kind appears once n >= len(kinds)), each with random proportions
     and a scale drawn from ``scales`` (metres, largest extent). The same generator state gives the same

@@ -25,14 +25,10 @@ from typing import Any
 import numpy as np
 
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.pretrain.generator import (
-    ATTEMPTS_FILE,
-    NO_GRASP_REASONS,
-    RUNS_FILE,
-    PretrainDataset,
-    read_pretrain_meta,
-)
+from dexcraft_pb.pretrain.attempt import NO_GRASP_REASONS
+from dexcraft_pb.pretrain.folder import ATTEMPTS_FILE, RUNS_FILE, read_pretrain_meta
 from dexcraft_pb.pretrain.grasp_types import g2d_pretrain_types, grasp_type
+from dexcraft_pb.pretrain.reader import PretrainDataset
 
 _AXES = ("x", "y", "z")
 
