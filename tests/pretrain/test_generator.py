@@ -89,6 +89,8 @@ def test_four_trajectories_in_demo_format(generated: Path):
     assert episodes == [0, 1, 2, 3]
     meta = json.loads((generated / "pretrain.json").read_text())
     assert meta["num_trajectories"] == 4 and meta["shards"] == ["shard_00000", "shard_00001"]
+    # The folder documents its stage ids by the enum they come from.
+    assert all(f"{stage:d} {stage.name}" in meta["keys"]["stage"] for stage in PretrainStage)
 
 
 def test_shards_feed_the_training_windows(generated: Path):

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.keys import PretrainStage
 
 FORMAT = "dexcraft-g2d-pretrain"
 VERSION = 1
@@ -43,7 +44,8 @@ KEY_DOCS: dict[str, str] = {
     "goal_pose": "(7) where the object ends if it stays in the hand (approach-only: its start pose)",
     "hand_kp": "(16, 3) Shadow keypoints (link origins), world m",
     "goal_hand_kp": "(16, 3) hand_kp at the end frame of the step's stage",
-    "stage": "0 approach (to the open pre-grasp), 1 grasp (to the end of the squeeze), 2 lift and carry",
+    "stage": f"dexcraft_pb.keys.PretrainStage: {PretrainStage.APPROACH:d} APPROACH (to the open pre-grasp), "
+             f"{PretrainStage.CLOSE:d} CLOSE (to the end of the squeeze), {PretrainStage.LIFT:d} LIFT (lift and carry)",
     "grasp": ">= 2 fingers touch the object",
     "align/trigger": "always False (no tool operation in pretraining)",
     "success": "True on the last frame (only accepted trajectories are stored)",
