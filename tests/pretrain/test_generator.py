@@ -22,9 +22,11 @@ import torch
 
 from dexcraft_pb.demos.dataset import STEP_KEYS, DemoDataset
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.pretrain.generator import GenerateConfig, PretrainDataset, generate
+from dexcraft_pb.keys import PretrainStage
+from dexcraft_pb.pretrain.generator import GenerateConfig, generate
+from dexcraft_pb.pretrain.reader import PretrainDataset
 from learning.cli.main import main
-from learning.data.keys import STATE_KEYS
+from learning.data.keys import POLICY_STATE_KEYS
 from learning.data.windows import DemoWindows, state_vector
 from tests.pretrain.test_trajectories import write_scripted_dexonomy
 
@@ -87,12 +89,14 @@ def test_four_trajectories_in_demo_format(generated: Path):
     assert episodes == [0, 1, 2, 3]
     meta = json.loads((generated / "pretrain.json").read_text())
     assert meta["num_trajectories"] == 4 and meta["shards"] == ["shard_00000", "shard_00001"]
+    # The folder documents its stage ids by the enum they come from.
+    assert all(f"{stage:d} {stage.name}" in meta["keys"]["stage"] for stage in PretrainStage)
 
 
 def test_shards_feed_the_training_windows(generated: Path):
     """The learning side's window sampler reads a shard as it reads demos: 28-D Shadow states and actions."""
     windows = DemoWindows(DemoDataset(generated / "shard_00000"), n_obs=2, horizon=16, batch_size=4,
-                          obs_keys=("hand_kp", *STATE_KEYS))
+                          obs_keys=("hand_kp", *POLICY_STATE_KEYS))
     batch = windows.sample()
     assert batch["action"].shape == (4, 16, 28)
     assert batch["obs", "qpos"].shape == (4, 2, 28) and batch["goal_hand_kp"].shape == (4, 16, 3)
@@ -219,7 +223,7 @@ def test_approach_only_ends_at_the_grasp(source: Path, tmp_path: Path):
     _generate(source, out, 1, approach_only=True)
     td = PretrainDataset(out, pointcloud=False).stored(0)
     stage = td["stage"].numpy()
-    assert set(np.unique(stage)) == {0, 1}
+    assert set(np.unique(stage)) == {PretrainStage.APPROACH, PretrainStage.CLOSE}  # no LIFT
     assert bool(td["grasp"][-1])  # fingers on the object, which was not lifted
     assert float(td["tool_pose"][0, 2] - td["tool_pose"][-1, 2]) < 0.04  # not knocked off its pedestal
 
