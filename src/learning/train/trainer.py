@@ -25,6 +25,7 @@ import torch
 from torch import nn
 
 from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.io import write_atomic
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint, save_checkpoint
 from learning.optim import TrainConfig, cosine_with_warmup, make_ema, make_optimizer, update_ema
 
@@ -65,9 +66,12 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
     else:
         seed_everything(config.seed)
         run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "run.json").write_text(json.dumps(meta, indent=2) + "\n")
+        write_atomic(run_dir / "run.json", json.dumps(meta, indent=2) + "\n")
     log_path = run_dir / "loss.csv"
-    _truncate_log(log_path, step)
+    if step == 0:
+        log_path.unlink(missing_ok=True)  # a run killed before its first checkpoint starts over, log included
+    else:
+        _truncate_log(log_path, step)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -122,7 +126,7 @@ def _truncate_log(path: Path, step: int) -> None:
     if not path.exists():
         return
     rows = list(csv.reader(path.open()))
-    kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= step] if rows else []
+    kept = [rows[0]] + [r for r in rows[1:] if r and r[0].isdigit() and int(r[0]) <= step] if rows else []
     tmp = path.with_name(f".{path.name}.tmp")
     with tmp.open("w", newline="") as f:
         csv.writer(f).writerows(kept)

@@ -85,3 +85,23 @@ def test_bad_checkpoints_and_diverging_loss_fail_clearly(tmp_path):
 
     with pytest.raises(DexcraftError, match="loss became nan"):
         train(NanModel(), lambda: None, TrainConfig(steps=3, warmup_steps=1), tmp_path / "nan", progress=False)
+
+
+def test_a_run_killed_before_its_first_checkpoint_starts_over_cleanly(tmp_path):
+    run(tmp_path / "straight")
+    proc = run(tmp_path / "early", delay=0.2, background=True)  # 0.2 s a step: no checkpoint for a second
+    log = tmp_path / "early" / "loss.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and not log.exists():
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert log.exists() and not (tmp_path / "early" / "checkpoints" / "last.pt").exists()
+    run(tmp_path / "early")  # the rerun finishes
+    a = load_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pt")
+    b = load_checkpoint(tmp_path / "early" / "checkpoints" / "last.pt")
+    for key in a["model"]:
+        torch.testing.assert_close(a["model"][key], b["model"][key], rtol=0, atol=0)
+    rows = log.read_text().strip().splitlines()
+    assert rows[0] == "step,loss,lr" and [int(r.split(",")[0]) for r in rows[1:]] == list(range(5, 61, 5))
+    assert (tmp_path / "early" / "loss.png").is_file()
