@@ -78,6 +78,10 @@ RGB = "rgb"
 GOAL_HAND_KP = "goal_hand_kp"
 ACTION = "action"
 STAGE = "stage"
+SUCCESS = "success"
+# The task's per-step boolean signals (``DexToolTask.evaluate``), stored in every demo step: one per stage, named
+# after it (its condition holds in this state: the tool grasped, on the goal pose, triggered), then success.
+SIGNAL_KEYS: Final[tuple[str, ...]] = (*STAGE_NAMES, SUCCESS)
 
 STATE_KEYS: Final[dict[str, KeySpec]] = {
     QPOS: _spec(QPOS, (LEAP_ACTION_DIM,), np.float32, "joint positions: 6 arm + 16 LEAP (paper order), rad"),

@@ -31,8 +31,8 @@ from tensordict import TensorDict
 
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.keys import GOAL_HAND_KP
 from dexcraft_pb.io import write_atomic
+from dexcraft_pb.keys import GOAL_HAND_KP, SIGNAL_KEYS
 
 FORMAT = "dexcraft-demos"
 VERSION = 1
@@ -40,8 +40,8 @@ TRAJ_PREFIX = "traj_"
 TMP_PREFIX = ".tmp-"
 
 # Keys every trajectory has, besides the observation keys of its obs mode.
-STEP_KEYS = ("action", "stage", "grasp", "align", "trigger", "success", "tool_pose", "goal_pose",
-             "joint_position", "goal_hand_kp", "episode", "step", "done")
+STEP_KEYS = ("action", "stage", *SIGNAL_KEYS, "tool_pose", "goal_pose", "joint_position", "goal_hand_kp", "episode",
+             "step", "done")
 STORED_DTYPES = {"pointcloud": torch.float16, "point_labels": torch.uint8}
 
 
@@ -61,7 +61,7 @@ class Trajectory:
         """Record the observation a policy saw, the action it took and the signals after the step."""
         row = {key: np.asarray(value) for key, value in obs.items()}
         row["action"] = np.asarray(action, dtype=np.float32)
-        for key in ("grasp", "align", "trigger", "success"):
+        for key in SIGNAL_KEYS:
             row[key] = np.asarray(bool(info[key]))
         row["stage"] = np.asarray(int(info["stage"]), dtype=np.int64)
         row["joint_position"] = np.asarray(info["joint_position"], dtype=np.float32)

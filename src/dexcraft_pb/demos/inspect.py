@@ -9,11 +9,13 @@ import numpy as np
 
 from dexcraft_pb.demos.dataset import DemoDataset, subgoal_rule
 from dexcraft_pb.demos.subgoals import stage_end_frames
+from dexcraft_pb.keys import Stage, stage_name
 
 
 def inspect_dataset(root: str | Path) -> dict[str, Any]:
     ds = DemoDataset(root)
-    lengths, successes, durations, frames = [], [], {0: [], 1: [], 2: []}, []
+    lengths, successes, frames = [], [], []
+    durations: dict[int, list[int]] = {int(s): [] for s in Stage}
     for td in ds:
         stage = td["stage"].numpy()
         lengths.append(len(stage))
@@ -36,8 +38,8 @@ def inspect_dataset(root: str | Path) -> dict[str, Any]:
         "min_length": int(min(lengths)) if lengths else 0,
         "max_length": int(max(lengths)) if lengths else 0,
         "success_rate": float(np.mean(successes)) if successes else 0.0,
-        "mean_stage_steps": {name: float(np.mean(durations[s])) if lengths else 0.0
-                             for s, name in enumerate(("grasp", "align", "trigger"))},
+        "mean_stage_steps": {stage_name(s): float(np.mean(steps)) if lengths else 0.0
+                             for s, steps in durations.items()},
         "subgoal_frames": frames[:10],
         "subgoal_rule": subgoal_rule(meta),
         "bytes_on_disk": ds.bytes_on_disk(),

@@ -1,6 +1,6 @@
 """Sub-goal labels from stage signals (the paper's e_g(t)).
 
-A trajectory's ``stage`` (per step: 0 grasp, 1 align, 2 trigger; monotone) splits it into up to three
+A trajectory's ``stage`` (per step, a ``keys.Stage``: grasp, align, trigger; monotone) splits it into up to three
 segments. The sub-goal frame of a segment is its last frame — the first frame of the next stage, or the
 trajectory's last frame for the final segment — and ``goal_hand_kp[t]`` is the hand keypoints at the sub-goal
 frame of the segment that step t belongs to.
@@ -23,15 +23,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dexcraft_pb.keys import N_STAGES, Stage
 from dexcraft_pb.sim.pose import pose_errors
 
 if TYPE_CHECKING:  # the CLI imports the rule names; the simulator loads only when poses are scored
     from dexcraft_pb.tasks.base import SuccessThresholds
 
-N_STAGES = 3
 SUBGOAL_RULES = ("first-aligned", "closest-approach")
 DEFAULT_SUBGOAL_RULE = "first-aligned"
-ALIGN, TRIGGER = 1, 2
 
 
 def subgoal_frames(stage: np.ndarray) -> np.ndarray:
@@ -40,7 +39,7 @@ def subgoal_frames(stage: np.ndarray) -> np.ndarray:
     if stage.ndim != 1 or len(stage) == 0:
         raise ValueError(f"stage must be a non-empty 1-D array, got shape {stage.shape}")
     if np.any(np.diff(stage) < 0):
-        raise ValueError("stage must be non-decreasing (0 grasp, 1 align, 2 trigger)")
+        raise ValueError("stage must be non-decreasing (a stage is never left for an earlier one)")
     last = len(stage) - 1
     # End frame of stage s: the first frame at a later stage (the moment the stage is completed), else the last.
     ends = {}
@@ -70,12 +69,12 @@ def subgoal_stages(stage: np.ndarray, tool_pose: np.ndarray, goal_pose: np.ndarr
     frame the tool entered the tolerance to the frame, at or after it, where the tool is closest to its goal."""
     stage = np.asarray(stage)
     out = stage.copy()
-    aligned = np.nonzero(stage >= TRIGGER)[0]
+    aligned = np.nonzero(stage >= Stage.TRIGGER)[0]
     if len(aligned) == 0:
         return out
     score = pose_error_score(tool_pose, goal_pose)
     closest = int(aligned[np.argmin(score[aligned])])
-    out[aligned[aligned < closest]] = ALIGN
+    out[aligned[aligned < closest]] = Stage.ALIGN
     return out
 
 

@@ -23,11 +23,12 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from dexcraft_pb.keys import observation_keys
+from dexcraft_pb.keys import N_STAGES, STAGE_NAMES, SUCCESS, observation_keys
 from dexcraft_pb.registration import make
 from dexcraft_pb.robots.controllers import EEFDeltaConfig, JointDeltaConfig, action_bounds, denormalize_action
 
-SIGNAL_KEYS = ("success", "grasp", "align", "trigger")
+# The task's boolean signals (``keys.SIGNAL_KEYS``) in the order the env has always listed them, success first.
+_SIGNAL_ORDER = (SUCCESS, *STAGE_NAMES)
 
 
 class DexCraftEnv(EnvBase):
@@ -58,9 +59,9 @@ class DexCraftEnv(EnvBase):
                 obs[name] = Bounded(low=0, high=255, shape=spec.shape, dtype=torch.uint8, device=self.device)
             else:
                 obs[name] = Unbounded(shape=spec.shape, dtype=dtype, device=self.device)
-        for name in SIGNAL_KEYS:
+        for name in _SIGNAL_ORDER:
             obs[name] = Categorical(2, shape=(1,), dtype=torch.bool, device=self.device)
-        obs["stage"] = Categorical(3, shape=(1,), dtype=torch.int64, device=self.device)
+        obs["stage"] = Categorical(N_STAGES, shape=(1,), dtype=torch.int64, device=self.device)
         self.observation_spec = Composite(obs, device=self.device)
         bounds = action_bounds(16, EEFDeltaConfig(), JointDeltaConfig())
         self._bounds = bounds
@@ -75,7 +76,7 @@ class DexCraftEnv(EnvBase):
 
     def _to_td(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> dict[str, torch.Tensor]:
         out = {name: torch.as_tensor(value, device=self.device) for name, value in obs.items()}
-        for name in SIGNAL_KEYS:
+        for name in _SIGNAL_ORDER:
             out[name] = torch.tensor([bool(info[name])], device=self.device)
         out["stage"] = torch.tensor([int(info["stage"])], dtype=torch.int64, device=self.device)
         return out

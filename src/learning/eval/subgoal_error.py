@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from dexcraft_pb.demos.dataset import DemoDataset
-from dexcraft_pb.demos.mimicgen import SUBTASK_NAMES
+from dexcraft_pb.keys import STAGE_NAMES
 from learning.data.keys import GOAL_HAND_KP, HAND_KP, POINT_LABELS, POINTCLOUD, STAGE
 from learning.policies.dense_gmm import SubgoalPolicy
 
@@ -56,4 +56,4 @@ def subgoal_errors(policy: SubgoalPolicy, dataset: DemoDataset, stride: int = 10
 
     return {"n_frames": len(stage), "stride": stride, "subgoal": "mode" if mode else "sample",
             "all": summary(np.ones(len(stage), dtype=bool)),
-            "stages": {name: summary(stage == s) for s, name in enumerate(SUBTASK_NAMES)}}
+            "stages": {name: summary(stage == s) for s, name in enumerate(STAGE_NAMES)}}
