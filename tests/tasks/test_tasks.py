@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dexcraft_pb.errors import ActionError, UnknownNameError
-from dexcraft_pb.keys import observation_keys
+from dexcraft_pb.keys import Stage, observation_keys
 from dexcraft_pb.registration import make, task_names
 from dexcraft_pb.tasks import TASK_NAMES
 
@@ -164,3 +164,35 @@ def test_same_seed_bitwise_identical_observations_under_the_expert():
             runs.append(np.stack(seq))
     assert runs[0].shape == runs[1].shape
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def _task_state(env) -> tuple:
+    return env.stage, env.fail_reason, env.elapsed_steps, env.seed
+
+
+def test_evaluate_reads_the_state_and_leaves_the_task_as_it_was():
+    from dexcraft_pb.experts import expert_for
+
+    with make("pliers") as env:
+        expert = expert_for("pliers")(env)
+        obs, info = env.reset(seed=0)
+        expert.reset()
+        while not info["grasp"]:
+            obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
+            assert not (terminated or truncated)
+        assert info["stage"] == env.stage == Stage.ALIGN
+        # As if the grasp had not been recorded yet: the signals show the stage it moves on to, the task keeps its own.
+        env.stage = int(Stage.GRASP)
+        before = _task_state(env)
+        first = env.evaluate()
+        assert first["stage"] == Stage.ALIGN and _task_state(env) == before
+        assert env.evaluate() == first and _task_state(env) == before
+        # A blow-up: evaluate reports it, the step (here: its bookkeeping alone) records it, once.
+        env.client.resetBaseVelocity(env.tool.body_id, [20.0, 0.0, 0.0])
+        blown = env.evaluate()
+        assert blown["fail"] and blown["fail_reason"] == "tool_speed"
+        assert env.evaluate() == blown and _task_state(env) == before
+        env._advance_stage(blown)
+        assert (env.stage, env.fail_reason) == (Stage.ALIGN, "tool_speed")
+        env.client.resetBaseVelocity(env.tool.body_id, [0.0, 0.0, -30.0])
+        assert env.evaluate()["fail_reason"] == "tool_speed"  # the first blow-up stays the reason

@@ -3,7 +3,8 @@
 A task file declares its tool, its randomization ranges and its fixtures; everything else is here. Episodes
 rebuild the scene from scratch (``resetSimulation`` + reload), so the same seed gives a bitwise-identical
 episode whatever ran before. ``evaluate()`` is the single source of success and stage signals: rewards, eval,
-MimicGen and the experts read it.
+MimicGen and the experts read it. It only reads the state; ``reset`` and ``step`` then make the stage and
+failure it found the episode's own (``_advance_stage``), once per control step.
 
 Physics honesty: the tool is a free body held only by contact and friction. Nothing here creates a
 constraint between hand and tool, moves the tool after ``reset``, or touches masses or gravity.
@@ -20,7 +21,7 @@ import pybullet
 from scipy.spatial.transform import Rotation
 
 from dexcraft_pb.errors import UnknownNameError
-from dexcraft_pb.keys import OBS_MODES, observation_keys
+from dexcraft_pb.keys import OBS_MODES, Stage, observation_keys
 from dexcraft_pb.robots.joint_orders import LEAP_FINGER_LINKS, LEAP_KEYPOINT_LINKS
 from dexcraft_pb.robots.xarm6_leap import XArm6Leap
 from dexcraft_pb.sim.cameras import DEFAULT_CAMERAS, PointCloudConfig, capture, capture_pointcloud, scene_pointcloud
@@ -100,7 +101,7 @@ class DexToolTask:
         self.rng = np.random.default_rng(0)
         self.seed: int | None = None
         self.elapsed_steps = 0
-        self.stage = 0
+        self.stage = int(Stage.GRASP)
         self.fail_reason = ""
         self._loaded = False
 
@@ -170,9 +171,10 @@ class DexToolTask:
         for _ in range(24):
             self.client.stepSimulation()
         self.elapsed_steps = 0
-        self.stage = 0
+        self.stage = int(Stage.GRASP)
         self.fail_reason = ""
         info = self.evaluate()
+        self._advance_stage(info)
         return self.observe(), info
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -184,6 +186,7 @@ class DexToolTask:
             self.client.stepSimulation()
         self.elapsed_steps += 1
         info = self.evaluate()
+        self._advance_stage(info)
         reward = self.compute_dense_reward(info)
         terminated = bool(info["success"] or info["fail"])
         truncated = bool(not terminated and self.elapsed_steps >= self.episode_steps)
@@ -219,7 +222,12 @@ class DexToolTask:
         return ""
 
     def evaluate(self) -> dict[str, Any]:
-        """Success and stage signals of the current state (the single source of truth)."""
+        """Success and stage signals of the current state (the single source of truth); changes nothing.
+
+        ``stage``, ``fail`` and ``fail_reason`` are the episode's progress as this state makes it: the stage
+        moves on from the one reached so far (grasp -> align once grasped, align -> trigger once grasped and
+        aligned), and the first blow-up stays the failure reason. ``_advance_stage`` records them.
+        """
         forces = self.finger_forces()
         n_fingers = sum(f > self.thresholds.grasp_force for f in forces.values())
         grasp = n_fingers >= self.thresholds.grasp_fingers
@@ -228,27 +236,33 @@ class DexToolTask:
         joint = self.tool.joint_position()
         trigger = self.spec.is_triggered(joint)
         success = bool(align and trigger)
-        if grasp and self.stage == 0:
-            self.stage = 1
-        if grasp and align and self.stage == 1:
-            self.stage = 2
+        stage = self.stage
+        if grasp and stage == Stage.GRASP:
+            stage = int(Stage.ALIGN)
+        if grasp and align and stage == Stage.ALIGN:
+            stage = int(Stage.TRIGGER)
         blow_up = self._blow_up()
-        if blow_up and not self.fail_reason:
-            self.fail_reason = blow_up
+        fail_reason = self.fail_reason or blow_up
         return {
             "success": success,
-            "fail": bool(self.fail_reason),
-            "fail_reason": self.fail_reason,
+            "fail": bool(fail_reason),
+            "fail_reason": fail_reason,
             "grasp": bool(grasp),
             "align": bool(align),
             "trigger": bool(trigger),
-            "stage": self.stage,
+            "stage": stage,
             "n_fingers_in_contact": int(n_fingers),
             "position_error": pos_err,
             "rotation_error_deg": rot_err,
             "joint_position": joint,
             "elapsed_steps": self.elapsed_steps,
         }
+
+    def _advance_stage(self, info: dict[str, Any]) -> None:
+        """Make the stage and failure reason ``info`` (this state's ``evaluate``) found the episode's own; called
+        once per reset and per control step, so the stage only moves on with simulated time."""
+        self.stage = int(info["stage"])
+        self.fail_reason = str(info["fail_reason"])
 
     def compute_dense_reward(self, info: dict[str, Any]) -> float:
         """Staged dense reward in [0, 1] (normalized by its maximum of 6).
