@@ -75,22 +75,12 @@ def cmd_tasks(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_gif(frames: list[np.ndarray], path: Path, fps: int = 10) -> Path:
-    """Write frames as a looping GIF atomically (temporary name, then rename)."""
-    import imageio.v3 as iio
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.gif")
-    iio.imwrite(tmp, np.stack(frames), duration=int(1000 / fps), loop=0)
-    tmp.replace(path)
-    return path
-
-
 def record_expert_gif(task: str, seed: int, path: Path, every: int = 2) -> dict[str, Any]:
     """Run one expert episode and save a GIF of it; returns the episode result."""
     from dexcraft_pb.experts import expert_for
     from dexcraft_pb.experts.runner import run_episode
     from dexcraft_pb.registration import make
+    from dexcraft_pb.sim.video import write_gif
 
     frames: list[np.ndarray] = []
     with make(task) as env:

@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from dexcraft_pb.registration import make
 from dexcraft_pb.io import write_atomic
+from dexcraft_pb.registration import make
+from dexcraft_pb.sim.video import write_gif
 
 PolicyFactory = Callable[[Any], Any]
 
@@ -153,8 +154,6 @@ def _run_chunk(job: tuple[str, PolicyFactory, list[int], str | None, dict[str, A
     import torch
 
     torch.set_num_threads(1)
-    from learning.cli.sim import write_gif
-
     results = []
     with make(task, **env_kwargs) as env:
         policy = factory(env)
