@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from dexcraft_pb.demos.dataset import DatasetError, DemoDataset, DemoWriter, Trajectory
+from dexcraft_pb.episodes import Episode, FunctionAgent, Recorder, Transition, run_episode
 from dexcraft_pb.keys import observation_keys
 from dexcraft_pb.registration import make
 from dexcraft_pb.tasks.base import DexToolTask
@@ -21,24 +22,37 @@ from dexcraft_pb.tasks.base import DexToolTask
 Policy = Callable[[dict[str, np.ndarray], dict[str, Any]], np.ndarray]
 
 
+class TrajectoryRecorder(Recorder):
+    """The demo rows of an episode: the observation each action was chosen on, the action, the signals after the
+    step, and the tool and goal poses before it."""
+
+    def __init__(self) -> None:
+        self.trajectory = Trajectory(seed=0)
+        self._poses: tuple[np.ndarray, np.ndarray] | None = None
+
+    def on_reset(self, env: DexToolTask, obs: dict[str, np.ndarray], info: dict[str, Any]) -> None:
+        self.trajectory = Trajectory(seed=int(env.seed))
+
+    def before_step(self, env: DexToolTask, obs: dict[str, np.ndarray], action: np.ndarray) -> None:
+        self._poses = (env.tool.pose().as_array(), env.goal.as_array())
+
+    def on_step(self, env: DexToolTask, step: Transition) -> None:
+        tool, goal = self._poses
+        self.trajectory.add(step.obs, step.action, step.info, tool, goal)
+
+
 def record_episode(env: DexToolTask, policy: Policy, seed: int) -> tuple[Trajectory, dict[str, Any]]:
     """Run one episode from ``seed``; the trajectory holds (observation, action, signals after the step)."""
-    obs, info = env.reset(seed=seed)
-    trajectory = Trajectory(seed=seed)
-    while True:
-        action = np.asarray(policy(obs, info), dtype=np.float64)
-        tool, goal = env.tool.pose().as_array(), env.goal.as_array()
-        next_obs, _, terminated, truncated, info = env.step(action)
-        trajectory.add(obs, action, info, tool, goal)
-        obs = next_obs
-        if terminated or truncated:
-            return trajectory, info
+    recorder = TrajectoryRecorder()
+    outcome = run_episode(env, FunctionAgent(policy), seed, [recorder])
+    return recorder.trajectory, outcome.info
 
 
 def collect_expert_demos(task: str, num: int, out: str | Path, seed: int = 0, obs_mode: str = "pointcloud",
                          max_attempts: int | None = None, progress: bool = True) -> dict[str, Any]:
     """Keep ``num`` successful expert episodes in ``out`` (resumes a partial folder); returns a summary."""
     from dexcraft_pb.experts import expert_for
+    from dexcraft_pb.experts.runner import ExpertAgent
 
     writer = DemoWriter(out, {"task": task, "hand": "leap", "source": "expert", "obs_mode": obs_mode})
     attempted = list(writer.meta.get("attempted_seeds", []))
@@ -52,18 +66,15 @@ def collect_expert_demos(task: str, num: int, out: str | Path, seed: int = 0, ob
 
         bar = tqdm(total=num, initial=len(writer), desc=f"collect {task}", unit="demo")
     with make(task, obs_mode=obs_mode) as env:
-        expert = expert_for(task)(env)
-
-        def policy(obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-            return expert.act(obs, info)
-
+        agent = ExpertAgent(expert_for(task)(env))
         while len(writer) < num and len(attempted) < max_attempts:
             s = next_seed
             next_seed += 1
-            trajectory, info = record_episode(env, _with_reset(expert, policy), s)
+            recorder = TrajectoryRecorder()
+            outcome = run_episode(env, agent, s, [recorder])
             attempted.append(s)
-            if info["success"]:
-                writer.add(trajectory)
+            if outcome.success:
+                writer.add(recorder.trajectory)
                 if bar is not None:
                     bar.update(1)
             writer.update_meta(attempted_seeds=attempted)
@@ -73,19 +84,6 @@ def collect_expert_demos(task: str, num: int, out: str | Path, seed: int = 0, ob
             "generation_success_rate": len(writer) / max(len(attempted), 1), "out": str(out)}
 
 
-def _with_reset(expert: Any, policy: Policy) -> Policy:
-    """A policy that resets the expert's plan on the first step of each episode (after env.reset)."""
-    state = {"fresh": True}
-
-    def wrapped(obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-        if state["fresh"]:
-            expert.reset()
-            state["fresh"] = False
-        return policy(obs, info)
-
-    return wrapped
-
-
 def replay_actions(env: DexToolTask, seed: int, actions: np.ndarray) -> tuple[Trajectory, dict[str, Any]]:
     """Re-run ``actions`` from a fresh episode on ``seed`` in ``env`` (any obs mode); returns what it recorded.
 
@@ -93,16 +91,12 @@ def replay_actions(env: DexToolTask, seed: int, actions: np.ndarray) -> tuple[Tr
     stored trajectory's actions reproduces its states bitwise — in whatever observation mode ``env`` has. The
     replay stops where the episode terminates, or when the actions run out.
     """
-    obs, info = env.reset(seed=seed)
-    trajectory = Trajectory(seed=seed)
+    recorder = TrajectoryRecorder()
+    episode = Episode(env, seed, [recorder])
     for action in np.asarray(actions):
-        tool, goal = env.tool.pose().as_array(), env.goal.as_array()
-        next_obs, _, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float64))
-        trajectory.add(obs, action, info, tool, goal)
-        obs = next_obs
-        if terminated or truncated:
+        if episode.step(action):
             break
-    return trajectory, info
+    return recorder.trajectory, episode.finish().info
 
 
 def replay(dataset: DemoDataset, index: int) -> tuple[bool, list[dict[str, np.ndarray]]]:

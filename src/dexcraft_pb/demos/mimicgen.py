@@ -45,15 +45,17 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexcraft_pb.demos.collect import replay_actions
+from dexcraft_pb.demos.collect import TrajectoryRecorder, replay_actions
 from dexcraft_pb.demos.dataset import DemoDataset, DemoWriter, Trajectory
+from dexcraft_pb.episodes import Episode, EpisodeOutcome
 from dexcraft_pb.experts.base import tcp_delta
-from dexcraft_pb.keys import STATE_KEYS
+from dexcraft_pb.keys import N_STAGES, STATE_KEYS, Stage, stage_name
 from dexcraft_pb.registration import make
 from dexcraft_pb.tasks.base import DexToolTask
 
-SUBTASK_FRAMES = ("tool", "goal", "goal")  # reference frame of grasp, align, trigger
-SUBTASK_NAMES = ("grasp", "align", "trigger")
+# Reference frame of each stage's subtask, indexed by ``Stage``: the grasp moves with the tool, align and trigger
+# with the goal.
+SUBTASK_FRAMES = ("tool", "goal", "goal")
 
 
 def pose7_to_matrix(pose: np.ndarray) -> np.ndarray:
@@ -259,17 +261,16 @@ def nearest_grasp_segment(env: DexToolTask, sources: list[Any], stage: int, offs
 
 def generate_episode(env: DexToolTask, sources: list[Any], seed: int, rng: np.random.Generator,
                      config: MimicGenConfig, trace: list[dict[str, Any]] | None = None,
-                     ) -> tuple[Trajectory, dict[str, Any]]:
-    """One MimicGen attempt on a fresh episode from ``seed``; returns the recorded trajectory and last info.
+                     ) -> tuple[Trajectory, EpisodeOutcome]:
+    """One MimicGen attempt on a fresh episode from ``seed``; returns the recorded trajectory and the outcome.
 
     ``trace`` (a list) receives one entry per executed phase (interpolation or segment) with the signals at
     its end, for studying failures.
     """
-    obs, info = env.reset(seed=seed)
-    trajectory = Trajectory(seed=seed)
+    recorder = TrajectoryRecorder()
+    episode = Episode(env, seed, [recorder])
     robot = env.robot
     fk = robot.ik.fk if config.targets == "commanded" else None
-    state = {"obs": obs, "info": info, "done": False}
 
     def execute(targets: list[np.ndarray], fingers: list[np.ndarray], phase: str) -> None:
         for target, finger in zip(targets, fingers, strict=True):
@@ -277,25 +278,20 @@ def generate_episode(env: DexToolTask, sources: list[Any], seed: int, rng: np.ra
             action[:6] = tcp_delta(robot.tcp_target, target, config.speed, config.rot_speed)
             action[:6] += rng.normal(0.0, config.action_noise, size=6)
             action[6:] = np.clip(finger - robot.prev_target[6:], -0.1, 0.1)
-            tool, goal = env.tool.pose().as_array(), env.goal.as_array()
-            next_obs, _, terminated, truncated, step_info = env.step(action)
-            trajectory.add(state["obs"], action, step_info, tool, goal)
-            state["obs"], state["info"] = next_obs, step_info
-            if terminated or truncated:
-                state["done"] = True
+            if episode.step(action):
                 break
         if trace is not None:
-            i = state["info"]
-            trace.append({"phase": phase, "step": len(trajectory), "grasp": i["grasp"],
+            i = episode.info
+            trace.append({"phase": phase, "step": episode.length, "grasp": i["grasp"],
                           "fingers": i["n_fingers_in_contact"], "pos_err": round(i["position_error"], 4),
                           "rot_err": round(i["rotation_error_deg"], 1), "joint": round(float(i["joint_position"]), 3),
-                          "tool_z": round(float(env.tool.pose().p[2]), 3), "done": state["done"]})
+                          "tool_z": round(float(env.tool.pose().p[2]), 3), "done": episode.done})
 
     pool = nearest_sources(sources, env, config.nearest_sources) if config.nearest_sources else sources
     episode_source = pool[int(rng.integers(len(pool)))]
     covered: set[int] = set()
-    for s in range(len(SUBTASK_FRAMES)):
-        if s in covered or state["done"]:
+    for s in range(N_STAGES):
+        if s in covered or episode.done:
             continue
         source = episode_source if config.source_per == "episode" else sources[int(rng.integers(len(sources)))]
         offset = int(rng.integers(config.end_offset[0], config.end_offset[1] + 1))
@@ -305,15 +301,15 @@ def generate_episode(env: DexToolTask, sources: list[Any], seed: int, rng: np.ra
         segment = segments[s]
         covered.update(segment.stages)
         ref_new = env.tool.pose().matrix() if segment.frame == "tool" else env.goal.matrix()
-        name = "+".join(SUBTASK_NAMES[i] for i in segment.stages)
+        name = "+".join(stage_name(i) for i in segment.stages)
         start = 0
-        if segment.frame == "goal" and config.lift and s > 0 and state["info"]["grasp"]:
+        if segment.frame == "goal" and config.lift and s > Stage.GRASP and episode.info["grasp"]:
             n_lift = lift_frames(segment, config.lift_tolerance)
             # With the grasp's own source, its first ``offset`` frames already ran at the end of the grasp.
             anchor = min(offset if config.source_per == "episode" else 0, max(n_lift - 1, 0))
             lift = relative_motion(segment.eef[:n_lift], anchor, robot.tcp_target.copy())
             execute(list(lift[anchor + 1:]), list(segment.fingers[anchor + 1:n_lift]), "lift")
-            if state["done"]:
+            if episode.done:
                 break
             start = n_lift
             if config.goal_source == "nearest_grasp":  # continue from the source that held its tool likewise
@@ -331,21 +327,21 @@ def generate_episode(env: DexToolTask, sources: list[Any], seed: int, rng: np.ra
         here = robot.tcp_target.copy()
         n = config.interpolation_steps
         execute([_interpolate(here, targets[start], (k + 1) / n) for k in range(n)],
-                [robot.prev_target[6:].copy()] * n, f"interpolate->{SUBTASK_NAMES[s]}")
-        if state["done"]:
+                [robot.prev_target[6:].copy()] * n, f"interpolate->{stage_name(s)}")
+        if episode.done:
             break
         if segment.frame == "goal" and config.in_hand:  # the tool has settled in the hand: measure it again
             targets = segment_targets(env, segment, ref_new, config.in_hand)
         execute(list(targets[start:]), list(segment.fingers[start:]), name)
-        last = max(segment.stages) == len(SUBTASK_FRAMES) - 1
-        if last and config.trigger_extension and not state["done"] and len(segment.fingers) > 1:
+        last = max(segment.stages) == Stage.TRIGGER
+        if last and config.trigger_extension and not episode.done and len(segment.fingers) > 1:
             k = min(3, len(segment.fingers) - 1)
             velocity = (segment.fingers[-1] - segment.fingers[-1 - k]) / k
             n = config.trigger_extension
             execute([targets[-1]] * n, [segment.fingers[-1] + (i + 1) * velocity for i in range(n)], "extend")
-        if s == 0 and config.abort_without_grasp and not state["info"]["grasp"]:
+        if s == Stage.GRASP and config.abort_without_grasp and not episode.info["grasp"]:
             break
-    return trajectory, state["info"]
+    return recorder.trajectory, episode.finish()
 
 
 def _interpolate(a: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
@@ -354,16 +350,6 @@ def _interpolate(a: np.ndarray, b: np.ndarray, alpha: float) -> np.ndarray:
     rel = Rotation.from_matrix(b[:3, :3] @ a[:3, :3].T).as_rotvec()
     out[:3, :3] = Rotation.from_rotvec(alpha * rel).as_matrix() @ a[:3, :3]
     return out
-
-
-def _failure_reason(info: dict[str, Any], reached: dict[str, bool]) -> str:
-    if info.get("fail_reason"):
-        return str(info["fail_reason"])
-    if not reached["grasp"]:
-        return "no_grasp"
-    if not reached["align"]:
-        return "not_aligned"
-    return "not_triggered"
 
 
 def states_match(attempt: Trajectory, replayed: Trajectory) -> bool:
@@ -459,23 +445,25 @@ def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed:
             rng = np.random.default_rng(s)  # per-attempt generator: a resumed run makes the same attempts
             mode = planner.choose()
             modes[mode] = modes.get(mode, 0) + 1
-            trajectory, info = generate_episode(state_env if mode == "state" else record_env, sources, s, rng, config)
+            trajectory, outcome = generate_episode(state_env if mode == "state" else record_env, sources, s, rng,
+                                                   config)
             planner.record(mode, time.process_time() - cpu_start, len(trajectory))
-            reason = "" if info["success"] else _failure_reason(info, _reached(trajectory))
-            if (info["success"] or keep_failures) and mode == "state" and record_env is not state_env:
+            success = outcome.success
+            reason = "" if success else outcome.fail_reason
+            if (success or keep_failures) and mode == "state" and record_env is not state_env:
                 replay_start = time.process_time()
                 actions = np.stack([row["action"] for row in trajectory.steps])
                 recorded, replay_info = replay_actions(record_env, s, actions)
                 planner.record("record", time.process_time() - replay_start, len(recorded))
-                if not states_match(trajectory, recorded) or bool(replay_info["success"]) != bool(info["success"]):
+                if not states_match(trajectory, recorded) or bool(replay_info["success"]) != success:
                     reason = reason or "replay_mismatch"
-                    info = {**info, "success": False}
+                    success = False
                 trajectory = recorded
             attempted.append(s)
             planner.attempts += 1
-            if info["success"] or keep_failures:
+            if success or keep_failures:
                 writer.add(trajectory)
-                planner.successes += int(bool(info["success"]))
+                planner.successes += int(success)
                 if bar is not None:
                     bar.update(1)
             if reason:
@@ -491,8 +479,3 @@ def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed:
             "demos_per_cpu_min": round(60 * len(writer) / cpu_total, 2) if cpu_total else 0.0,
             "attempt_modes": modes, "out": str(out)}
 
-
-def _reached(trajectory: Trajectory) -> dict[str, bool]:
-    steps = trajectory.steps
-    return {"grasp": any(bool(r["grasp"]) for r in steps),
-            "align": any(bool(r["align"]) and bool(r["grasp"]) for r in steps)}

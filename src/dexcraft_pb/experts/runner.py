@@ -3,45 +3,37 @@
 from __future__ import annotations
 
 import statistics
-from collections.abc import Callable
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from dexcraft_pb.episodes import Recorder, run_episode
 from dexcraft_pb.experts.base import ScriptedExpert
+from dexcraft_pb.keys import STAGE_NAMES
 from dexcraft_pb.registration import make
 from dexcraft_pb.tasks.base import DexToolTask
 
 
-def run_episode(env: DexToolTask, expert: ScriptedExpert, seed: int,
-                on_step: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """One episode from ``seed``; returns success, furthest stage flags, length and failure reason."""
-    obs, info = env.reset(seed=seed)
-    expert.reset()
-    reached = {"grasp": False, "align": False, "trigger": False}
-    steps = 0
-    while True:
-        action = expert.act(obs, info)
-        obs, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        reached["grasp"] |= info["grasp"]
-        reached["align"] |= info["grasp"] and info["align"]
-        reached["trigger"] |= info["success"]
-        if on_step is not None:
-            on_step({"obs": obs, "action": action, "info": info})
-        if terminated or truncated:
-            break
-    reason = info["fail_reason"] or ("" if info["success"] else _furthest_failure(reached))
-    return {"seed": seed, "success": bool(info["success"]), "length": steps, "stages": reached,
-            "fail_reason": reason}
+class ExpertAgent:
+    """A scripted expert behind the ``episodes.Agent`` interface: it plans afresh at every episode's reset."""
+
+    def __init__(self, expert: ScriptedExpert) -> None:
+        self.expert = expert
+
+    def reset(self, seed: int | None = None) -> None:
+        self.expert.reset()
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        return self.expert.act(obs, info)
 
 
-def _furthest_failure(reached: dict[str, bool]) -> str:
-    if not reached["grasp"]:
-        return "no_grasp"
-    if not reached["align"]:
-        return "not_aligned"
-    return "not_triggered"
+def run_expert_episode(env: DexToolTask, expert: ScriptedExpert, seed: int,
+                       recorders: Sequence[Recorder] = ()) -> dict[str, Any]:
+    """One episode from ``seed``; returns success, the stages reached, length and failure reason."""
+    outcome = run_episode(env, ExpertAgent(expert), seed, recorders)
+    return {"seed": seed, "success": outcome.success, "length": outcome.length, "stages": outcome.stages,
+            "fail_reason": outcome.fail_reason}
 
 
 def run_expert(task: str, episodes: int, seed: int = 0, progress: bool = False) -> dict[str, Any]:
@@ -58,7 +50,7 @@ def run_expert(task: str, episodes: int, seed: int = 0, progress: bool = False) 
         iterator = tqdm(iterator, desc=f"expert {task}", unit="ep")
     try:
         for s in iterator:
-            results.append(run_episode(env, expert, s))
+            results.append(run_expert_episode(env, expert, s))
             if progress:
                 iterator.set_postfix(success=f"{np.mean([r['success'] for r in results]):.2f}")
     finally:
@@ -72,7 +64,7 @@ def run_expert(task: str, episodes: int, seed: int = 0, progress: bool = False) 
         "episodes": episodes,
         "seed": seed,
         "success_rate": float(np.mean([r["success"] for r in results])),
-        "stage_rates": {k: float(np.mean([r["stages"][k] for r in results])) for k in ("grasp", "align", "trigger")},
+        "stage_rates": {k: float(np.mean([r["stages"][k] for r in results])) for k in STAGE_NAMES},
         "mean_length": float(statistics.mean(r["length"] for r in results)),
         "failure_reasons": reasons,
         "per_episode": results,

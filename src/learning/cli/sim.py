@@ -76,25 +76,17 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def record_expert_gif(task: str, seed: int, path: Path, every: int = 2) -> dict[str, Any]:
-    """Run one expert episode and save a GIF of it; returns the episode result."""
+    """Run one expert episode and save a GIF of it (a frame every ``every`` steps and the last state)."""
+    from dexcraft_pb.episodes import FrameRecorder
     from dexcraft_pb.experts import expert_for
-    from dexcraft_pb.experts.runner import run_episode
+    from dexcraft_pb.experts.runner import run_expert_episode
     from dexcraft_pb.registration import make
     from dexcraft_pb.sim.video import write_gif
 
-    frames: list[np.ndarray] = []
+    video = FrameRecorder(every=every, last=True)
     with make(task) as env:
-        expert = expert_for(task)(env)
-        counter = {"n": 0}
-
-        def grab(_: dict[str, Any]) -> None:
-            counter["n"] += 1
-            if counter["n"] % every == 0:
-                frames.append(env.render())
-
-        result = run_episode(env, expert, seed, on_step=grab)
-        frames.append(env.render())
-    write_gif(frames, path)
+        result = run_expert_episode(env, expert_for(task)(env), seed, [video])
+    write_gif(video.frames, path)
     return result
 
 

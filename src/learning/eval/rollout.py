@@ -24,7 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from dexcraft_pb.episodes import ClosestApproach, FrameRecorder, Recorder, run_episode
+from dexcraft_pb.experts.runner import ExpertAgent
 from dexcraft_pb.io import write_atomic
+from dexcraft_pb.keys import STAGE_NAMES
 from dexcraft_pb.registration import make
 from dexcraft_pb.sim.video import write_gif
 
@@ -43,37 +46,18 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 
 
 def run_policy_episode(env: Any, policy: Any, seed: int, frames: list[np.ndarray] | None = None) -> dict[str, Any]:
-    obs, info = env.reset(seed=seed)
-    policy.reset(seed)
-    reached = {"grasp": False, "align": False, "trigger": False}
-    rewards = []
-    # the closest the grasped tool came to the goal pose: how far an align failure missed by
-    closest = {"position": np.inf, "rotation_deg": np.inf}
+    """One episode of ``policy`` from ``seed`` (``episodes.run_episode``); appends its video frames to ``frames``."""
+    closest = ClosestApproach()
+    video = FrameRecorder(every=2, first=True) if frames is not None else None
+    recorders: list[Recorder] = [closest] if video is None else [closest, video]
+    outcome = run_episode(env, policy, seed, recorders)
     if frames is not None:
-        frames.append(env.render())
-    while True:
-        action = policy.act(obs, info)
-        obs, reward, terminated, truncated, info = env.step(action)
-        rewards.append(reward)
-        reached["grasp"] |= info["grasp"]
-        reached["align"] |= info["grasp"] and info["align"]
-        reached["trigger"] |= info["success"]
-        if info["grasp"]:
-            closest["position"] = min(closest["position"], float(info["position_error"]))
-            closest["rotation_deg"] = min(closest["rotation_deg"], float(info["rotation_error_deg"]))
-        if frames is not None and len(rewards) % 2 == 0:
-            frames.append(env.render())
-        if terminated or truncated:
-            break
-    furthest = "trigger" if reached["trigger"] else "align" if reached["align"] else (
-        "grasp" if reached["grasp"] else "none")
-    reason = info["fail_reason"] or ("" if info["success"] else {
-        "none": "no_grasp", "grasp": "not_aligned", "align": "not_triggered"}[furthest])
-    return {"seed": seed, "success": bool(info["success"]), "furthest_stage": furthest, "stages": reached,
-            "length": len(rewards), "fail_reason": reason, "sum_reward": float(np.sum(rewards)),
-            "max_reward": float(np.max(rewards)),
-            "closest_position_error": closest["position"] if reached["grasp"] else None,
-            "closest_rotation_error_deg": closest["rotation_deg"] if reached["grasp"] else None}
+        frames.extend(video.frames)
+    position, rotation_deg = closest.errors()
+    return {"seed": seed, "success": outcome.success, "furthest_stage": outcome.furthest_stage,
+            "stages": outcome.stages, "length": outcome.length, "fail_reason": outcome.fail_reason,
+            "sum_reward": float(np.sum(outcome.rewards)), "max_reward": float(np.max(outcome.rewards)),
+            "closest_position_error": position, "closest_rotation_error_deg": rotation_deg}
 
 
 def _median(values: Any) -> float | None:
@@ -116,8 +100,7 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
             "n_episodes": n,
             "pc_success": 100.0 * k / n,
             "ci95": [100.0 * lo, 100.0 * hi],
-            "stage_rates": {s: float(np.mean([r["stages"][s] for r in results]))
-                            for s in ("grasp", "align", "trigger")},
+            "stage_rates": {s: float(np.mean([r["stages"][s] for r in results])) for s in STAGE_NAMES},
             "avg_sum_reward": float(np.mean([r["sum_reward"] for r in results])),
             "avg_max_reward": float(np.mean([r["max_reward"] for r in results])),
             "mean_length": float(np.mean([r["length"] for r in results])),
@@ -168,19 +151,13 @@ def _run_chunk(job: tuple[str, PolicyFactory, list[int], str | None, dict[str, A
     return results
 
 
-class ExpertPolicy:
+class ExpertPolicy(ExpertAgent):
     """The task's scripted expert behind the policy interface (a baseline and a test of the evaluator)."""
 
     def __init__(self, env: Any) -> None:
         from dexcraft_pb.experts import expert_for
 
-        self.expert = expert_for(env.task_name)(env)
-
-    def reset(self, episode_seed: int | None = None) -> None:
-        self.expert.reset()
-
-    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-        return self.expert.act(obs, info)
+        super().__init__(expert_for(env.task_name)(env))
 
 
 class ZeroPolicy:
