@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from dexcraft_pb.demos.collect import record_episode, replay
-from dexcraft_pb.demos.dataset import DatasetError, DemoDataset, DemoWriter, relabel_subgoals
+from dexcraft_pb.demos.dataset import (
+    DatasetError,
+    DemoDataset,
+    DemoWriter,
+    relabel_subgoals,
+    rule_labels,
+    subgoal_rule,
+)
 from dexcraft_pb.demos.subgoals import stage_end_frames, subgoal_frames, subgoal_labels, subgoal_stages
 from dexcraft_pb.registration import make
 
@@ -112,6 +119,22 @@ def test_relabel_rewrites_stale_labels_in_place(tmp_path):
     assert relabel_subgoals(root, "first-aligned") == 0
     with pytest.raises(DatasetError, match="unknown sub-goal rule"):
         relabel_subgoals(root, "middle")
+
+
+def test_a_relabelled_set_keeps_its_rule_when_collection_resumes(tmp_path):
+    from dexcraft_pb.demos.collect import collect_expert_demos
+
+    root = tmp_path / "demos"
+    collect_expert_demos("pliers", 1, root, obs_mode="state", progress=False)
+    relabel_subgoals(root, "closest-approach")
+    collect_expert_demos("pliers", 2, root, obs_mode="state", progress=False)
+    dataset = DemoDataset(root)
+    assert len(dataset) == 2 and subgoal_rule(dataset.meta) == "closest-approach"
+    added = dataset.trajectory(1)
+    expected = rule_labels(added, "closest-approach")
+    assert not np.array_equal(expected, rule_labels(added, "first-aligned"))  # the rules disagree on this demo
+    np.testing.assert_array_equal(added["goal_hand_kp"].numpy(), expected)
+    assert relabel_subgoals(root, "closest-approach") == 0  # nothing was left to relabel
 
 
 def test_truncated_and_foreign_folders_fail_clearly(tmp_path):

@@ -73,6 +73,8 @@ class Trajectory:
         return len(self.steps)
 
     def to_tensordict(self, episode: int) -> TensorDict:
+        """The steps as a TensorDict [T], with ``goal_hand_kp`` cut by the default sub-goal rule (a ``DemoWriter``
+        relabels it with its dataset's rule)."""
         if not self.steps:
             raise ValueError("an empty trajectory cannot be stored")
         data = {key: np.stack([row[key] for row in self.steps]) for key in self.steps[0]}
@@ -132,7 +134,11 @@ class DemoWriter:
         index = len(self)
         final = self.root / _traj_name(index)
         tmp = self.root / f"{TMP_PREFIX}{index:06d}-{os.getpid()}"
-        trajectory.to_tensordict(index).memmap(tmp, num_threads=0)
+        td = trajectory.to_tensordict(index)
+        rule = subgoal_rule(self.meta)
+        if rule != DEFAULT_SUBGOAL_RULE:  # the set was relabelled: new trajectories follow its rule
+            td[GOAL_HAND_KP] = torch.as_tensor(rule_labels(td, rule))
+        td.memmap(tmp, num_threads=0)
         (tmp / "traj_info.json").write_text(json.dumps({"seed": trajectory.seed, "length": len(trajectory),
                                                          **(extra or {})}))
         os.replace(tmp, final)
@@ -243,6 +249,13 @@ def subgoal_rule(meta: dict[str, Any]) -> str:
     return str(meta.get("subgoals", DEFAULT_SUBGOAL_RULE))
 
 
+def rule_labels(td: TensorDict, rule: str) -> np.ndarray:
+    """(T, K, 3) float32 ``goal_hand_kp`` of one trajectory under sub-goal ``rule``, from its stored hand keypoints,
+    stages and tool and goal poses (how both the writer and ``relabel_subgoals`` cut them)."""
+    return subgoal_labels(td["hand_kp"].numpy(), td["stage"].numpy(), rule, td["tool_pose"].numpy(),
+                          td["goal_pose"].numpy()).astype(np.float32)
+
+
 def relabel_subgoals(root: str | os.PathLike[str], rule: str = DEFAULT_SUBGOAL_RULE) -> int:
     """Recompute every trajectory's ``goal_hand_kp`` under ``rule`` (``subgoals.SUBGOAL_RULES``) from the stored
     hand keypoints, stages and tool and goal poses, in place; returns how many trajectories changed.
@@ -256,8 +269,7 @@ def relabel_subgoals(root: str | os.PathLike[str], rule: str = DEFAULT_SUBGOAL_R
     changed = 0
     for index, name in enumerate(dataset.names):
         td = dataset.trajectory(index)
-        labels = subgoal_labels(td["hand_kp"].numpy(), td["stage"].numpy(), rule, td["tool_pose"].numpy(),
-                                td["goal_pose"].numpy()).astype(np.float32)
+        labels = rule_labels(td, rule)
         old = td["goal_hand_kp"].numpy()
         if labels.shape != old.shape:
             raise DatasetError(f"{dataset.root / name}: goal_hand_kp is {old.shape}, the labels are {labels.shape}")
