@@ -4,8 +4,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from dexcraft_pb.episodes import Recorder, run_episode
 from dexcraft_pb.experts import expert_for
+from dexcraft_pb.experts.runner import ExpertAgent
+from dexcraft_pb.keys import Stage
 from dexcraft_pb.registration import make
+
+
+class _Checks(Recorder):
+    """Asserts at every step that actions stay in bounds and nothing is constrained; keeps what the tests read."""
+
+    def __init__(self) -> None:
+        self.max_fingers, self.grasped, self.joint_at_first_align = 0, False, None
+
+    def before_step(self, env, obs, action) -> None:
+        assert np.all(np.abs(action) <= env.robot.bounds + 1e-9)
+
+    def on_step(self, env, step) -> None:
+        assert env.client.getNumConstraints() == 0  # the tool is held by contact and friction only
+        info = step.info
+        self.max_fingers = max(self.max_fingers, info["n_fingers_in_contact"])
+        self.grasped |= info["stage"] >= Stage.ALIGN
+        if info["align"] and self.joint_at_first_align is None:
+            self.joint_at_first_align = info["joint_position"]
 
 
 def run_checked_episode(task: str, seed: int) -> dict[str, object]:
@@ -15,19 +36,7 @@ def run_checked_episode(task: str, seed: int) -> dict[str, object]:
     joint position when it first reached the goal (None if never) and the task's joint threshold.
     """
     with make(task) as env:
-        expert = expert_for(task)(env)
-        obs, info = env.reset(seed=seed)
-        expert.reset()
-        max_fingers, grasped, joint_at_first_align = 0, False, None
-        while True:
-            action = expert.act(obs, info)
-            assert np.all(np.abs(action) <= env.robot.bounds + 1e-9)
-            obs, _, terminated, truncated, info = env.step(action)
-            assert env.client.getNumConstraints() == 0  # the tool is held by contact and friction only
-            max_fingers = max(max_fingers, info["n_fingers_in_contact"])
-            grasped |= info["stage"] >= 1
-            if info["align"] and joint_at_first_align is None:
-                joint_at_first_align = info["joint_position"]
-            if terminated or truncated:
-                return {"grasped": grasped, "max_fingers": max_fingers, "info": info,
-                        "joint_at_first_align": joint_at_first_align, "threshold": env.spec.threshold}
+        checks = _Checks()
+        outcome = run_episode(env, ExpertAgent(expert_for(task)(env)), seed, [checks])
+        return {"grasped": checks.grasped, "max_fingers": checks.max_fingers, "info": outcome.info,
+                "joint_at_first_align": checks.joint_at_first_align, "threshold": env.spec.threshold}
