@@ -32,7 +32,7 @@ from tensordict import TensorDict
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.io import write_atomic
-from dexcraft_pb.keys import GOAL_HAND_KP
+from dexcraft_pb.keys import GOAL_HAND_KP, SIGNAL_KEYS
 
 FORMAT = "dexcraft-demos"
 VERSION = 1
@@ -40,8 +40,8 @@ TRAJ_PREFIX = "traj_"
 TMP_PREFIX = ".tmp-"
 
 # Keys every trajectory has, besides the observation keys of its obs mode.
-STEP_KEYS = ("action", "stage", "grasp", "align", "trigger", "success", "tool_pose", "goal_pose",
-             "joint_position", "goal_hand_kp", "episode", "step", "done")
+STEP_KEYS = ("action", "stage", *SIGNAL_KEYS, "tool_pose", "goal_pose", "joint_position", "goal_hand_kp", "episode",
+             "step", "done")
 STORED_DTYPES = {"pointcloud": torch.float16, "point_labels": torch.uint8}
 
 
@@ -61,7 +61,7 @@ class Trajectory:
         """Record the observation a policy saw, the action it took and the signals after the step."""
         row = {key: np.asarray(value) for key, value in obs.items()}
         row["action"] = np.asarray(action, dtype=np.float32)
-        for key in ("grasp", "align", "trigger", "success"):
+        for key in SIGNAL_KEYS:
             row[key] = np.asarray(bool(info[key]))
         row["stage"] = np.asarray(int(info["stage"]), dtype=np.int64)
         row["joint_position"] = np.asarray(info["joint_position"], dtype=np.float32)
@@ -73,6 +73,8 @@ class Trajectory:
         return len(self.steps)
 
     def to_tensordict(self, episode: int) -> TensorDict:
+        """The steps as a TensorDict [T], with ``goal_hand_kp`` cut by the default sub-goal rule (a ``DemoWriter``
+        relabels it with its dataset's rule)."""
         if not self.steps:
             raise ValueError("an empty trajectory cannot be stored")
         data = {key: np.stack([row[key] for row in self.steps]) for key in self.steps[0]}
@@ -132,7 +134,11 @@ class DemoWriter:
         index = len(self)
         final = self.root / _traj_name(index)
         tmp = self.root / f"{TMP_PREFIX}{index:06d}-{os.getpid()}"
-        trajectory.to_tensordict(index).memmap(tmp, num_threads=0)
+        td = trajectory.to_tensordict(index)
+        rule = subgoal_rule(self.meta)
+        if rule != DEFAULT_SUBGOAL_RULE:  # the set was relabelled: new trajectories follow its rule
+            td[GOAL_HAND_KP] = torch.as_tensor(rule_labels(td, rule))
+        td.memmap(tmp, num_threads=0)
         (tmp / "traj_info.json").write_text(json.dumps({"seed": trajectory.seed, "length": len(trajectory),
                                                          **(extra or {})}))
         os.replace(tmp, final)
@@ -243,6 +249,13 @@ def subgoal_rule(meta: dict[str, Any]) -> str:
     return str(meta.get("subgoals", DEFAULT_SUBGOAL_RULE))
 
 
+def rule_labels(td: TensorDict, rule: str) -> np.ndarray:
+    """(T, K, 3) float32 ``goal_hand_kp`` of one trajectory under sub-goal ``rule``, from its stored hand keypoints,
+    stages and tool and goal poses (how both the writer and ``relabel_subgoals`` cut them)."""
+    return subgoal_labels(td["hand_kp"].numpy(), td["stage"].numpy(), rule, td["tool_pose"].numpy(),
+                          td["goal_pose"].numpy()).astype(np.float32)
+
+
 def relabel_subgoals(root: str | os.PathLike[str], rule: str = DEFAULT_SUBGOAL_RULE) -> int:
     """Recompute every trajectory's ``goal_hand_kp`` under ``rule`` (``subgoals.SUBGOAL_RULES``) from the stored
     hand keypoints, stages and tool and goal poses, in place; returns how many trajectories changed.
@@ -256,8 +269,7 @@ def relabel_subgoals(root: str | os.PathLike[str], rule: str = DEFAULT_SUBGOAL_R
     changed = 0
     for index, name in enumerate(dataset.names):
         td = dataset.trajectory(index)
-        labels = subgoal_labels(td["hand_kp"].numpy(), td["stage"].numpy(), rule, td["tool_pose"].numpy(),
-                                td["goal_pose"].numpy()).astype(np.float32)
+        labels = rule_labels(td, rule)
         old = td["goal_hand_kp"].numpy()
         if labels.shape != old.shape:
             raise DatasetError(f"{dataset.root / name}: goal_hand_kp is {old.shape}, the labels are {labels.shape}")
