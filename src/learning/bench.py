@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from dexcraft_pb.benchmarks import machine_info
+from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.keys import N_POINTS
 from learning.modules.dense_gmm import DenseGMMHead, DenseGMMNet
 from learning.modules.diffusion import GoalConditionedDiffusion, GoalDiffusionConfig
@@ -26,44 +27,67 @@ from learning.policies.dense_gmm import SubgoalPolicyConfig
 from learning.policies.goal_diffusion import GoalDiffusionPolicyConfig
 
 
-def bench_policy(preset: str = "laptop", repeats: int = 10) -> dict[str, Any]:
-    """One-core latency: a high-level call, a low-level call (DDIM 10) and one action chunk (both)."""
+def _method_levels(method: str) -> set[str]:
+    """The levels of ``method`` these benchmarks can time (high: the dense GMM, low: the goal diffusion)."""
+    from learning.policies.registry import get_method
+
+    kinds = {cls.kind for cls in get_method(method).levels.values()}
+    unknown = kinds - {"high", "low"}
+    if unknown:
+        raise DexcraftError(f"method {method!r}: no benchmark for its {', '.join(sorted(unknown))} level")
+    return kinds
+
+
+def bench_policy(preset: str = "laptop", repeats: int = 10, method: str = "hp_scratch") -> dict[str, Any]:
+    """One-core latency of ``method``'s levels: a high-level call, a low-level call (DDIM 10) and one action chunk
+    (every level of the method once)."""
+    levels = _method_levels(method)
     high_cfg = SubgoalPolicyConfig(preset=preset)
     low_cfg = GoalDiffusionPolicyConfig(preset=preset)
-    # The backbone benchmark feeds 2 one-hot channels; the policy's third (keypoint) channel costs nothing.
-    # Both levels see the preset's scene-point subset, as the policies do (0: the whole 1024-point cloud).
-    high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=1,
-                            repeats=repeats, num_scene=high_cfg.scene_points or N_POINTS)
+    figures: dict[str, Any] = {"method": method, "config": preset}
+    chunk = 0.0
+    if "high" in levels:
+        # The backbone benchmark feeds 2 one-hot channels; the policy's third (keypoint) channel costs nothing.
+        # Both levels see the preset's scene-point subset, as the policies do (0: the whole 1024-point cloud).
+        high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=1,
+                                repeats=repeats, num_scene=high_cfg.scene_points or N_POINTS)
+        figures.update(high_ms=round(high["ms_per_forward"], 2), high_params=high["params"])
+        chunk += high["ms_per_forward"]
     low = bench_low_level(low_cfg.network, threads=1, repeats=repeats, num_points=low_cfg.scene_points or N_POINTS)
     n_action = low_cfg.network.n_action_steps
-    chunk = high["ms_per_forward"] + low["chunk_ms"]
-    return {"config": preset, "high_ms": round(high["ms_per_forward"], 2), "low_ms": round(low["chunk_ms"], 2),
-            "chunk_ms": round(chunk, 2), "actions_per_chunk": n_action,
-            "policy_ms_per_step": round(chunk / n_action, 2), "high_params": high["params"],
-            "low_params": low["params"], "machine": {**machine_info(), "torch_threads": 1}}
+    chunk += low["chunk_ms"]
+    figures.update(low_ms=round(low["chunk_ms"], 2), low_params=low["params"], chunk_ms=round(chunk, 2),
+                   actions_per_chunk=n_action, policy_ms_per_step=round(chunk / n_action, 2),
+                   machine={**machine_info(), "torch_threads": 1})
+    return figures
 
 
 def bench_train(preset: str = "laptop", low_batch_size: int | None = None, high_batch_size: int | None = None,
-                repeats: int = 5, threads: int = 1) -> dict[str, Any]:
-    """Training throughput (samples/s) of the low level and the high level on random inputs.
+                repeats: int = 5, threads: int = 1, method: str = "hp_scratch") -> dict[str, Any]:
+    """Training throughput (samples/s) of ``method``'s levels on random inputs (``samples_per_s``: the low level).
 
     The default batch sizes (None) are the preset's, those `dexcraft train` uses, so the figures match a real
-    training run.
+    training run; the optimiser is the one the trainer builds for the preset.
     """
+    levels = _method_levels(method)
     low_cfg = GoalDiffusionPolicyConfig(preset=preset)
     high_cfg = SubgoalPolicyConfig(preset=preset)
     low_batch_size = low_batch_size or low_cfg.training.batch_size
     low = bench_low_level(low_cfg.network, threads=threads, repeats=2, train_batch_size=low_batch_size,
                           train_repeats=repeats, num_points=low_cfg.scene_points or N_POINTS,
                           training=low_cfg.training)
-    high_batch = high_batch_size or high_cfg.training.batch_size
-    high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=threads,
-                            repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or N_POINTS,
-                            training=high_cfg.training)
-    return {"config": preset, "batch_size": low_batch_size, "samples_per_s": round(low["train_samples_per_s"], 1),
-            "low_samples_per_s": round(low["train_samples_per_s"], 1),
-            "high_samples_per_s": round(high[f"train_samples_per_s_b{high_batch}"], 1), "high_batch_size": high_batch,
-            "threads": threads, "machine": machine_info()}
+    figures: dict[str, Any] = {"method": method, "config": preset, "batch_size": low_batch_size,
+                               "samples_per_s": round(low["train_samples_per_s"], 1),
+                               "low_samples_per_s": round(low["train_samples_per_s"], 1)}
+    if "high" in levels:
+        high_batch = high_batch_size or high_cfg.training.batch_size
+        high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=threads,
+                                repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or N_POINTS,
+                                training=high_cfg.training)
+        figures.update(high_samples_per_s=round(high[f"train_samples_per_s_b{high_batch}"], 1),
+                       high_batch_size=high_batch)
+    figures.update(threads=threads, machine=machine_info())
+    return figures
 
 
 def _synthetic_batch(

@@ -95,6 +95,10 @@ def test_bench_policy_json(capsys):
     assert main(["bench", "policy", "--repeats", "1", "--json"]) == 0
     figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert figures["chunk_ms"] >= figures["low_ms"] > 0 and figures["high_ms"] > 0
+    # a method without a high level times its low level alone
+    assert main(["bench", "policy", "--method", "oracle", "--repeats", "1", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert figures["method"] == "oracle" and "high_ms" not in figures and figures["chunk_ms"] == figures["low_ms"]
 
 
 def test_bench_train_uses_the_training_batch_sizes(capsys):

@@ -103,11 +103,12 @@ def cmd_eval_subgoals(args: argparse.Namespace) -> int:
 def cmd_bench_policy(args: argparse.Namespace) -> int:
     from learning.bench import bench_policy
 
-    figures = bench_policy(args.config, repeats=args.repeats)
+    figures = bench_policy(args.config, repeats=args.repeats, method=args.method)
     if args.json:
         print(json.dumps(figures))
     else:
-        print(f"{args.config}: high level {figures['high_ms']} ms, low level (DDIM 10) {figures['low_ms']} ms, "
+        high = f"high level {figures['high_ms']} ms, " if "high_ms" in figures else ""
+        print(f"{args.method} ({args.config}): {high}low level (DDIM 10) {figures['low_ms']} ms, "
               f"chunk of {figures['actions_per_chunk']} actions {figures['chunk_ms']} ms on one core")
     return 0
 
@@ -116,11 +117,12 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
     from learning.bench import bench_train
 
     figures = bench_train(args.config, low_batch_size=args.batch_size, high_batch_size=args.high_batch_size,
-                          threads=args.threads)
-    low_batch, high_batch = figures["batch_size"], figures["high_batch_size"]
+                          threads=args.threads, method=args.method)
     if args.json:
         print(json.dumps(figures))
     else:
-        print(f"{args.config}: low level {figures['low_samples_per_s']} samples/s (batch {low_batch}), "
-              f"high level {figures['high_samples_per_s']} samples/s (batch {high_batch}), {args.threads} thread(s)")
+        high = (f", high level {figures['high_samples_per_s']} samples/s (batch {figures['high_batch_size']})"
+                if "high_samples_per_s" in figures else "")
+        print(f"{args.method} ({args.config}): low level {figures['low_samples_per_s']} samples/s "
+              f"(batch {figures['batch_size']}){high}, {args.threads} thread(s)")
     return 0

@@ -260,11 +260,15 @@ def build_parser() -> Parser:
     _json_flag(env)
     env.set_defaults(func=sim.cmd_bench_env)
     policy = bench.add_parser("policy", help="ms per high-level call, low-level call and action chunk (one core)")
+    policy.add_argument("--method", choices=method_names(), default=DEFAULT_METHOD,
+                        help="the method whose levels to time (default: %(default)s)")
     policy.add_argument("--config", choices=("laptop", "paper"), default="laptop")
     policy.add_argument("--repeats", type=_positive, default=10)
     _json_flag(policy)
     policy.set_defaults(func=learn.cmd_bench_policy)
     train_b = bench.add_parser("train", help="training samples per second of both levels")
+    train_b.add_argument("--method", choices=method_names(), default=DEFAULT_METHOD,
+                         help="the method whose levels to time (default: %(default)s)")
     train_b.add_argument("--config", choices=("laptop", "paper"), default="laptop")
     train_b.add_argument("--batch-size", type=_positive,
                          help="low-level batch (default: the preset's, as in training; laptop 64)")
