@@ -12,6 +12,10 @@ from dexcraft_pb.errors import DexcraftError, UnknownNameError
 
 T = TypeVar("T")
 
+# The six DexCraft tasks in paper order (appendix A.2): ``dexcraft_pb.tasks`` imports one module per name, and the
+# command line parses task names from here without importing the simulator. A new task is its module plus its name.
+TASK_NAMES = ("spray_bottle", "lighter", "dispenser", "pliers", "stapler", "pen")
+
 
 @dataclass(frozen=True)
 class TaskEntry:

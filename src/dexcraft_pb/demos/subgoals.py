@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dexcraft_pb.keys import N_STAGES, Stage
+from dexcraft_pb.keys import Stage
 from dexcraft_pb.sim.pose import pose_errors
 
 if TYPE_CHECKING:  # the CLI imports the rule names; the simulator loads only when poses are scored
@@ -43,7 +43,7 @@ def subgoal_frames(stage: np.ndarray) -> np.ndarray:
     last = len(stage) - 1
     # End frame of stage s: the first frame at a later stage (the moment the stage is completed), else the last.
     ends = {}
-    for s in range(N_STAGES):
+    for s in np.unique(stage).tolist():  # the stages present: tool-task and pretraining stages alike
         later = np.nonzero(stage > s)[0]
         ends[s] = int(later[0]) if len(later) else last
     return np.array([ends[int(s)] for s in stage], dtype=np.int64)

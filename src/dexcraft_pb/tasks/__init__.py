@@ -2,10 +2,10 @@
 
 import importlib
 
+from dexcraft_pb.registration import TASK_NAMES
 from dexcraft_pb.tasks.base import DexToolTask
 
-# Paper order (appendix A.2); importing a module registers its task.
-TASK_NAMES = ("spray_bottle", "lighter", "dispenser", "pliers", "stapler", "pen")
+# Importing a task's module registers it.
 for _name in TASK_NAMES:
     importlib.import_module(f"dexcraft_pb.tasks.{_name}")
 

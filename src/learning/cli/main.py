@@ -14,12 +14,11 @@ from typing import NoReturn
 
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES
 from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.keys import STAGE_NAMES, Stage
+from dexcraft_pb.registration import TASK_NAMES
 from learning.cli import learn, sim
 from learning.cli.quickstart import cmd_quickstart
 from learning.policies.registry import DEFAULT_METHOD, method_names
-
-# The six DexCraft tasks (paper order); kept here so parsing does not import the simulator.
-TASK_NAMES = ("spray_bottle", "lighter", "dispenser", "pliers", "stapler", "pen")
 
 
 class CliError(DexcraftError):
@@ -182,9 +181,9 @@ def build_parser() -> Parser:
                        help="low level: std of a random shift of the training sub-goal, m (default: 0)")
     train.add_argument("--goal-rotation-noise", type=_non_negative, metavar="DEG",
                        help="low level: std of a random rotation of the training sub-goal, deg (default: 0)")
-    train.add_argument("--goal-noise-stage", type=int, choices=(0, 1, 2),
-                       help="low level: perturb only sub-goals of this stage and later (0 grasp, 1 align, "
-                            "2 trigger; default: 0)")
+    train.add_argument("--goal-noise-stage", type=int, choices=tuple(int(s) for s in Stage),
+                       help="low level: perturb only sub-goals of this stage and later ("
+                            + ", ".join(f"{i} {name}" for i, name in enumerate(STAGE_NAMES)) + "; default: 0)")
     train.add_argument("--scene-points", type=_scene_points, metavar="N",
                        help="scene points the policy sees per observation, a random subset of the cloud; 0: all "
                             "of it (default: the config's, laptop 512 high / 256 low, paper all)")
