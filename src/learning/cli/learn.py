@@ -126,3 +126,22 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
         print(f"{args.method} ({args.config}): low level {figures['low_samples_per_s']} samples/s "
               f"(batch {figures['batch_size']}){high}, {args.threads} thread(s)")
     return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from learning.report.cells import read_cells
+    from learning.report.tables import table1_markdown, write_report
+
+    cells, skipped = read_cells(args.experiments)
+    out = Path(args.out) if args.out else Path(args.experiments) / "report"
+    report = write_report(cells, skipped, out)
+    if args.json:
+        print(json.dumps({"out": str(out), "cells": report["cells"], "averages": report["averages"],
+                          "skipped": skipped}))
+        return 0
+    print(table1_markdown(cells), end="")
+    for note in skipped:
+        print(f"skipped {note}")
+    print(f"{len(cells)} cells from {sum(c.episodes for c in cells)} episodes -> {out}/table1.md, table1.csv, "
+          f"stages.md, report.json, success_*.png")
+    return 0

@@ -236,6 +236,17 @@ def build_parser() -> Parser:
     _json_flag(subgoals)
     subgoals.set_defaults(func=learn.cmd_eval_subgoals)
 
+    report = sub.add_parser("report", help="Table 1, stage rates and plots from every evaluation under a folder",
+                            description="Read every eval_info.json under EXPERIMENTS (with its run's run.json for "
+                                        "the number of demos and the training seed) and write Table 1 (method x "
+                                        "task x demos, success with Wilson 95%% intervals, the paper's number "
+                                        "beside each cell), the stage rates, success-vs-demos plots, CSV and JSON. "
+                                        "Missing cells are shown as missing, never as zero.")
+    report.add_argument("experiments", help="experiments folder (e.g. experiments/)")
+    report.add_argument("--out", help="output folder (default: EXPERIMENTS/report)")
+    _json_flag(report)
+    report.set_defaults(func=learn.cmd_report)
+
     robots = sub.add_parser("robots", help="robot conventions").add_subparsers(
         dest="robots_command", required=True, metavar="ROBOTS_COMMAND", parser_class=Parser)
     info = robots.add_parser("info", help="joint orders, adapter slots, keypoint links, limits")
