@@ -48,14 +48,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
             raise DexcraftError(f"--execute-steps {args.execute_steps}: the low level executes at most "
                                 f"n_action = {n_action} actions per chunk")
     options = ActOptions(seed=args.seed, subgoal_filter=args.subgoal_filter, subgoal_mode=args.subgoal == "mode",
-                         execute_steps=args.execute_steps, demos=args.oracle)
+                         execute_steps=args.execute_steps, demos=args.oracle, oracle_rule=args.oracle_rule)
     factory = method.actor(str(run), args.task, options)
     # an oracle run gets its own default folder, so it never overwrites the policy's own evaluation
     out = Path(args.out) if args.out else run / f"eval_{args.task}{'_oracle' if args.oracle else ''}"
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
                     meta={"run": str(run), "method": method.name, "subgoal_filter": args.subgoal_filter,
-                          "subgoal": args.subgoal, "oracle": args.oracle, "execute_steps": args.execute_steps})
+                          "subgoal": args.subgoal, "oracle": args.oracle, "execute_steps": args.execute_steps,
+                          **({"oracle_rule": args.oracle_rule} if args.oracle else {})})
     agg = info["aggregated"]
     if args.json:
         print(json.dumps({"task": args.task, "eval_info": str(out / "eval_info.json"), **agg}))

@@ -210,6 +210,10 @@ def build_parser() -> Parser:
     evaluate.add_argument("--oracle", metavar="DEMOS",
                           help="demo folder: the oracle method, its ground-truth sub-goals (same seeds) instead "
                                "of the high level")
+    evaluate.add_argument("--oracle-rule", choices=("reach", "stage"), default="reach",
+                          help="with --oracle: move to the next sub-goal once the end-effector reaches the current "
+                               "one (reach, the paper's), or also once the task's stage passes it (stage; reads "
+                               "the task's stage signal) (default: %(default)s)")
     evaluate.add_argument("--execute-steps", type=_positive, metavar="K",
                           help="actions executed per chunk before the next sub-goal and chunk, 1..n_action "
                                "(default: the low level's n_action, 4)")

@@ -13,9 +13,13 @@ Options:
 - ``subgoal_mode``: the most likely anchor's sub-goal instead of a sampled anchor's (the paper samples).
 - ``execute_steps``: execute only the first ``k <= n_action`` actions of each chunk before predicting the next
   sub-goal and chunk (tighter closed loop, ``n_action / k`` times the policy calls).
-- ``oracle``: ground-truth sub-goals of a demonstration (its stage-end keypoints) instead of the high level;
-  the next one is used once the hand is within ``oracle_threshold`` of the current one, or once the task's
-  stage has moved past it.
+- ``oracle``: ground-truth sub-goals of a demonstration (its stage-end keypoints) instead of the high level,
+  switched by ``oracle_rule``: ``"reach"`` (the paper's, appendix D.3) moves to the next sub-goal once the
+  end-effector (the palm keypoint) is within ``oracle_threshold`` (default 2 cm; the paper gives no value) of the
+  current one's; ``"stage"`` also moves on once the task's stage has passed it, and measures "reached" as a mean
+  keypoint distance (default 1 cm) — it reads the task's stage signal, a privileged input.
+- no high level and no oracle: a low level trained without goals (``zero_goal``, the DP3 baseline) runs on
+  its own; its goal input is all zeros.
 """
 
 from __future__ import annotations
@@ -31,6 +35,9 @@ from tensordict import TensorDict
 from learning.data.keys import LOW_OBS_KEYS
 from learning.policies.dense_gmm import SubgoalPolicy
 from learning.policies.goal_diffusion import GoalDiffusionPolicy
+
+# Oracle sub-goal switching rules -> their default "reached" distance, m.
+ORACLE_RULES = {"reach": 0.02, "stage": 0.01}
 
 
 class SubgoalKalman:
@@ -75,10 +82,12 @@ class HierarchicalPolicy:
 
     def __init__(self, low: GoalDiffusionPolicy, high: SubgoalPolicy | None = None,
                  subgoal_filter: str | None = None, oracle: np.ndarray | None = None,
-                 oracle_threshold: float = 0.01, seed: int = 0, subgoal_mode: bool = False,
-                 execute_steps: int | None = None) -> None:
-        if high is None and oracle is None:
-            raise ValueError("a hierarchical policy needs a high level or oracle sub-goals")
+                 oracle_threshold: float | None = None, seed: int = 0, subgoal_mode: bool = False,
+                 execute_steps: int | None = None, oracle_rule: str = "reach") -> None:
+        if high is None and oracle is None and not low.config.zero_goal:
+            raise ValueError("a hierarchical policy needs a high level or oracle sub-goals (or a goal-free low level)")
+        if oracle_rule not in ORACLE_RULES:
+            raise ValueError(f"unknown oracle rule {oracle_rule!r}; rules: {', '.join(ORACLE_RULES)}")
         self.low, self.high = low, high
         self.n_obs = low.config.network.n_obs_steps
         n_action = low.config.network.n_action_steps
@@ -87,7 +96,8 @@ class HierarchicalPolicy:
         self.execute_steps = execute_steps or n_action
         self.filter = SubgoalKalman(3 * low.config.num_keypoints) if subgoal_filter == "kalman" else None
         self.oracle = oracle
-        self.oracle_threshold = oracle_threshold
+        self.oracle_rule = oracle_rule
+        self.oracle_threshold = ORACLE_RULES[oracle_rule] if oracle_threshold is None else oracle_threshold
         self.subgoal_mode = subgoal_mode
         self.seed = seed
         self.reset()
@@ -106,13 +116,19 @@ class HierarchicalPolicy:
     def _subgoal(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
         if self.oracle is not None:
             hand = obs["hand_kp"]
-            if info is not None and "stage" in info:  # the task already moved on: so does the oracle
-                self.oracle_index = max(self.oracle_index, min(int(info["stage"]), len(self.oracle) - 1))
-            while (self.oracle_index < len(self.oracle) - 1
-                   and np.linalg.norm(hand - self.oracle[self.oracle_index], axis=-1).mean() < self.oracle_threshold):
-                self.oracle_index += 1
+            if self.oracle_rule == "stage":
+                if info is not None and "stage" in info:  # the task already moved on: so does the oracle
+                    self.oracle_index = max(self.oracle_index, min(int(info["stage"]), len(self.oracle) - 1))
+                while (self.oracle_index < len(self.oracle) - 1 and np.linalg.norm(
+                        hand - self.oracle[self.oracle_index], axis=-1).mean() < self.oracle_threshold):
+                    self.oracle_index += 1
+            else:  # reach: the end-effector (palm keypoint, index 0) at the current sub-goal's
+                while (self.oracle_index < len(self.oracle) - 1 and np.linalg.norm(
+                        hand[0] - self.oracle[self.oracle_index][0]) < self.oracle_threshold):
+                    self.oracle_index += 1
             return self.oracle[self.oracle_index]
-        assert self.high is not None
+        if self.high is None:  # a goal-free low level: it ignores the goal, which is zeros
+            return np.zeros((self.low.config.num_keypoints, 3), dtype=np.float32)
         goal = self.high.predict(torch.as_tensor(obs["pointcloud"])[None], torch.as_tensor(obs["point_labels"])[None],
                                  torch.as_tensor(obs["hand_kp"])[None], mode=self.subgoal_mode,
                                  generator=self.generator)[0].numpy()

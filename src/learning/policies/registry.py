@@ -19,6 +19,7 @@ from dexcraft_pb.errors import UnknownNameError
 METHOD_PACKAGES: dict[str, str] = {
     "hp_scratch": "learning.policies.hp_scratch",
     "oracle": "learning.policies.oracle",
+    "dp3": "learning.policies.dp3",
 }
 DEFAULT_METHOD = "hp_scratch"
 
@@ -32,6 +33,7 @@ class ActOptions:
     subgoal_mode: the high level's most likely sub-goal instead of a sampled one.
     execute_steps: actions executed per chunk (None: the low level's n_action).
     demos: a demo folder the method reads at rollout (the oracle's ground-truth sub-goals).
+    oracle_rule: when the oracle moves to its next sub-goal (``learning.policies.hierarchical.ORACLE_RULES``).
     """
 
     seed: int = 0
@@ -39,6 +41,7 @@ class ActOptions:
     subgoal_mode: bool = False
     execute_steps: int | None = None
     demos: str | None = None
+    oracle_rule: str = "reach"
 
 
 @dataclass(frozen=True)

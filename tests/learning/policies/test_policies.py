@@ -188,7 +188,7 @@ def test_oracle_sub_goals_follow_the_hand_and_the_task_stage():
 
     low = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(preset="laptop"))
     oracle = np.stack([np.full((16, 3), v) for v in (0.0, 1.0, 2.0)])
-    policy = HierarchicalPolicy(low, oracle=oracle, oracle_threshold=0.03)
+    policy = HierarchicalPolicy(low, oracle=oracle, oracle_threshold=0.03, oracle_rule="stage")
     far = {"hand_kp": np.full((16, 3), 5.0)}
     assert policy._subgoal(far, {"stage": 0})[0, 0] == 0.0  # not there yet: keep the first sub-goal
     assert policy._subgoal({"hand_kp": np.full((16, 3), 0.01)}, {"stage": 0})[0, 0] == 1.0  # reached it
@@ -235,3 +235,18 @@ def test_each_episode_draws_its_own_sampling_noise():
     assert torch.equal(first_draw(100), first_draw(100))  # the same episode replays exactly
     assert not torch.equal(first_draw(100), first_draw(101))  # the next episode is not a copy of it
     assert not torch.equal(first_draw(100), first_draw(100, policy_seed=4))  # nor is another policy seed's
+
+
+def test_the_papers_oracle_rule_follows_the_end_effector_only():
+    from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
+    from learning.policies.hierarchical import HierarchicalPolicy
+
+    low = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(preset="laptop"))
+    oracle = np.stack([np.full((16, 3), v) for v in (0.0, 1.0, 2.0)])
+    policy = HierarchicalPolicy(low, oracle=oracle)  # "reach", 2 cm on the palm keypoint
+    far = np.full((16, 3), 5.0)
+    assert policy._subgoal({"hand_kp": far}, {"stage": 2})[0, 0] == 0.0  # the task's stage is not read
+    palm_there = far.copy()
+    palm_there[0] = (0.015, 0.0, 0.0)  # the end-effector within 2 cm, the fingers elsewhere
+    assert policy._subgoal({"hand_kp": palm_there}, None)[0, 0] == 1.0
+    assert policy._subgoal({"hand_kp": far}, None)[0, 0] == 1.0  # never back

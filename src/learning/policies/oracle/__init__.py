@@ -2,7 +2,8 @@
 
 The sub-goals are the stage-end hand keypoints of the demo recorded from the same seed as the episode (collect
 expert demos from the evaluation seeds); the low level is a trained ``RUN/low`` (e.g. HP-Scratch's).
-``dexcraft eval --method oracle --run RUN --oracle DEMOS``.
+It moves to the next sub-goal once the end-effector reaches the current one (the paper's rule; ``--oracle-rule
+stage`` also follows the task's stage signal). ``dexcraft eval --method oracle --run RUN --oracle DEMOS``.
 """
 
 from learning.policies.goal_diffusion import GoalDiffusionPolicy

@@ -28,14 +28,16 @@ class OracleFactory:
         torch.set_num_threads(1)
         low = GoalDiffusionPolicy.from_run(Path(self.run) / "low", task=self.task)
         assert self.options.demos is not None
-        return OraclePolicy(low, self.options.demos, env, execute_steps=self.options.execute_steps)
+        return OraclePolicy(low, self.options.demos, env, execute_steps=self.options.execute_steps,
+                            rule=self.options.oracle_rule)
 
 
 class OraclePolicy:
     """The hierarchical policy fed the ground-truth sub-goals of the demo recorded from the same seed."""
 
-    def __init__(self, low: GoalDiffusionPolicy, demos: str, env: Any, execute_steps: int | None = None) -> None:
-        self.low, self.env, self.execute_steps = low, env, execute_steps
+    def __init__(self, low: GoalDiffusionPolicy, demos: str, env: Any, execute_steps: int | None = None,
+                 rule: str = "reach") -> None:
+        self.low, self.env, self.execute_steps, self.rule = low, env, execute_steps, rule
         dataset = DemoDataset(demos)
         self.by_seed = {}
         for index, seed in enumerate(dataset.meta["seeds"]):
@@ -49,7 +51,8 @@ class OraclePolicy:
         seed = self.env.seed
         if seed not in self.by_seed:
             raise DexcraftError(f"oracle mode needs a demo recorded from seed {seed}; evaluate on the demo seeds")
-        self.inner = HierarchicalPolicy(self.low, oracle=self.by_seed[seed], execute_steps=self.execute_steps)
+        self.inner = HierarchicalPolicy(self.low, oracle=self.by_seed[seed], execute_steps=self.execute_steps,
+                                        oracle_rule=self.rule)
         self.inner.reset(episode_seed)
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
