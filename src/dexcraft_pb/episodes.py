@@ -6,8 +6,8 @@ action), so "the stage reached", success and the failure reason mean one thing e
 the steps — demo rows, video frames, the closest approach to the goal — is a ``Recorder`` it passes in.
 
 Reached stages (``STAGE_NAMES``): grasp once the hand holds the tool, align once the held tool is on the goal
-pose, trigger once the episode succeeded. An episode that neither succeeded nor blew up fails for the stage
-after its furthest one (``SHORTFALL``).
+pose, trigger once the episode succeeded; beside them ``held`` once the grasped tool touched nothing else. An
+episode that neither succeeded nor blew up fails for the stage after its furthest one (``SHORTFALL``).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any, Final, Protocol
 
 import numpy as np
 
-from dexcraft_pb.keys import STAGE_NAMES, Stage, stage_name
+from dexcraft_pb.keys import HELD, STAGE_NAMES, STAGE_RATE_NAMES, Stage, stage_name
 from dexcraft_pb.tasks.base import DexToolTask
 
 NO_STAGE: Final[str] = "none"
@@ -71,6 +71,7 @@ def reached_now(info: dict[str, Any]) -> dict[str, bool]:
     """The stages one step's signals show reached (the tool held, held on the goal pose, the task succeeded)."""
     return {
         stage_name(Stage.GRASP): bool(info["grasp"]),
+        HELD: bool(info[HELD]),
         stage_name(Stage.ALIGN): bool(info["grasp"] and info["align"]),
         stage_name(Stage.TRIGGER): bool(info["success"]),
     }
@@ -109,7 +110,7 @@ class Episode:
         self.seed = seed
         self.recorders = tuple(recorders)
         self.obs, self.info = env.reset(seed=seed)
-        self.reached = dict.fromkeys(STAGE_NAMES, False)
+        self.reached = dict.fromkeys(STAGE_RATE_NAMES, False)
         self.rewards: list[float] = []
         self.done = False
         for recorder in self.recorders:

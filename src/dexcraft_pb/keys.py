@@ -82,6 +82,12 @@ SUCCESS = "success"
 # The task's per-step boolean signals (``DexToolTask.evaluate``), stored in every demo step: one per stage, named
 # after it (its condition holds in this state: the tool grasped, on the goal pose, triggered), then success.
 SIGNAL_KEYS: Final[tuple[str, ...]] = (*STAGE_NAMES, SUCCESS)
+# "held": grasped (the paper's grasp signal) with the tool off its support, touching nothing but the hand. Not a
+# stage of the task (the paper's stages stay grasp, align, trigger) but a rate that evaluations report beside them,
+# because a tool can be pinched where it lies and never lifted.
+HELD = "held"
+# The rates an evaluation reports per episode ("reached at some step"), in the order they happen.
+STAGE_RATE_NAMES: Final[tuple[str, ...]] = (STAGE_NAMES[0], HELD, *STAGE_NAMES[1:])
 
 STATE_KEYS: Final[dict[str, KeySpec]] = {
     QPOS: _spec(QPOS, (LEAP_ACTION_DIM,), np.float32, "joint positions: 6 arm + 16 LEAP (paper order), rad"),

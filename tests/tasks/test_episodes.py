@@ -15,7 +15,7 @@ from dexcraft_pb.episodes import (
     reached_now,
     run_episode,
 )
-from dexcraft_pb.keys import STAGE_NAMES
+from dexcraft_pb.keys import STAGE_NAMES, STAGE_RATE_NAMES
 from dexcraft_pb.registration import make
 
 
@@ -44,7 +44,7 @@ def test_an_idle_episode_runs_its_recorders_in_order_and_fails_for_want_of_a_gra
     steps = [call for t in range(5) for call in (("before", t), ("step", t + 1))]
     assert log.calls == [("reset", 0), *steps, ("end", 5)]
     assert outcome.seed == 3 and outcome.length == len(outcome.rewards) == 5 and not outcome.success
-    assert outcome.stages == dict.fromkeys(STAGE_NAMES, False) and outcome.furthest_stage == "none"
+    assert outcome.stages == dict.fromkeys(STAGE_RATE_NAMES, False) and outcome.furthest_stage == "none"
     assert outcome.fail_reason == "no_grasp" and outcome.info["elapsed_steps"] == 5
     assert len(frames.frames) == 1 + 2 + 1 and frames.frames[0].shape == (240, 320, 3)
     assert closest.errors() == (None, None)
@@ -60,9 +60,9 @@ def test_a_stopped_episode_keeps_what_it_reached():
 
 
 def test_reached_stages_and_shortfalls():
-    info = {"grasp": True, "align": True, "success": False}
-    assert reached_now(info) == {"grasp": True, "align": True, "trigger": False}
-    assert reached_now({**info, "grasp": False}) == dict.fromkeys(STAGE_NAMES, False)  # aligned but not held
+    info = {"grasp": True, "held": False, "align": True, "success": False}
+    assert reached_now(info) == {"grasp": True, "held": False, "align": True, "trigger": False}
+    assert reached_now({**info, "grasp": False}) == dict.fromkeys(STAGE_RATE_NAMES, False)  # aligned, not grasped
     assert furthest_stage({"grasp": True, "align": True, "trigger": False}) == "align"
     assert furthest_stage(dict.fromkeys(STAGE_NAMES, False)) == "none"
     assert [SHORTFALL[s] for s in ("none", "grasp", "align")] == ["no_grasp", "not_aligned", "not_triggered"]
@@ -72,12 +72,13 @@ def _reference_expert_episode(env, expert, seed):
     """The expert loop as it was written out before the shared runner, to check the runner against."""
     obs, info = env.reset(seed=seed)
     expert.reset()
-    reached = {"grasp": False, "align": False, "trigger": False}
+    reached = {"grasp": False, "held": False, "align": False, "trigger": False}
     steps, closest = 0, np.inf
     while True:
         obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
         steps += 1
         reached["grasp"] |= info["grasp"]
+        reached["held"] |= info["held"]
         reached["align"] |= info["grasp"] and info["align"]
         reached["trigger"] |= info["success"]
         if info["grasp"]:

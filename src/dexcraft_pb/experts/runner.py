@@ -10,7 +10,7 @@ import numpy as np
 
 from dexcraft_pb.episodes import Recorder, run_episode
 from dexcraft_pb.experts.base import ScriptedExpert
-from dexcraft_pb.keys import STAGE_NAMES
+from dexcraft_pb.keys import STAGE_RATE_NAMES
 from dexcraft_pb.registration import make
 from dexcraft_pb.tasks.base import DexToolTask
 
@@ -64,7 +64,7 @@ def run_expert(task: str, episodes: int, seed: int = 0, progress: bool = False) 
         "episodes": episodes,
         "seed": seed,
         "success_rate": float(np.mean([r["success"] for r in results])),
-        "stage_rates": {k: float(np.mean([r["stages"][k] for r in results])) for k in STAGE_NAMES},
+        "stage_rates": {k: float(np.mean([r["stages"][k] for r in results])) for k in STAGE_RATE_NAMES},
         "mean_length": float(statistics.mean(r["length"] for r in results)),
         "failure_reasons": reasons,
         "per_episode": results,

@@ -202,6 +202,12 @@ class DexToolTask:
                     forces[finger] += pt[9]
         return forces
 
+    def tool_supported(self) -> bool:
+        """Whether the tool touches anything but the robot: the table, its support fixture or the reference
+        object (then a grasp may be a pinch of a tool that still lies where it was)."""
+        others = [self.table, self.reference_body] + ([self.support_body] if self.support_body is not None else [])
+        return any(self.client.getContactPoints(bodyA=self.tool.body_id, bodyB=body) for body in others)
+
     def pose_error(self) -> tuple[float, float]:
         """(position error m, orientation error deg) of the tool against the goal."""
         position, rotation_deg = pose_errors(self.tool.pose().as_array(), self.goal.as_array())
@@ -231,6 +237,7 @@ class DexToolTask:
         forces = self.finger_forces()
         n_fingers = sum(f > self.thresholds.grasp_force for f in forces.values())
         grasp = n_fingers >= self.thresholds.grasp_fingers
+        held = bool(grasp and not self.tool_supported())
         pos_err, rot_err = self.pose_error()
         align = pos_err <= self.thresholds.position and rot_err <= self.thresholds.rotation_deg
         joint = self.tool.joint_position()
@@ -248,6 +255,7 @@ class DexToolTask:
             "fail": bool(fail_reason),
             "fail_reason": fail_reason,
             "grasp": bool(grasp),
+            "held": held,
             "align": bool(align),
             "trigger": bool(trigger),
             "stage": stage,

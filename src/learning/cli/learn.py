@@ -64,7 +64,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         lo, hi = agg["ci95"]
         rates = agg["stage_rates"]
         print(f"{args.task}: success {agg['pc_success']:.1f}% (95% CI {lo:.1f}-{hi:.1f}) over {agg['n_episodes']} "
-              f"episodes; grasp {rates['grasp']:.0%}, align {rates['align']:.0%}, trigger {rates['trigger']:.0%} "
+              f"episodes; grasp {rates['grasp']:.0%}, held {rates['held']:.0%}, align {rates['align']:.0%}, "
+              f"trigger {rates['trigger']:.0%} "
               f"-> {out / 'eval_info.json'}")
         if agg["median_closest_position_error"] is not None:
             print(f"  grasped episodes: the tool came within {100 * agg['median_closest_position_error']:.1f} cm and "

@@ -114,7 +114,8 @@ def cmd_expert(args: argparse.Namespace) -> int:
     rates = stats["stage_rates"]
     print(f"{args.task}: success {stats['success_rate']:.0%} over {args.episodes} episodes "
           f"(seeds {args.seed}..{args.seed + args.episodes - 1}); grasp {rates['grasp']:.0%}, "
-          f"align {rates['align']:.0%}, trigger {rates['trigger']:.0%}; mean length {stats['mean_length']:.0f} steps")
+          f"held {rates['held']:.0%}, align {rates['align']:.0%}, trigger {rates['trigger']:.0%}; mean length "
+          f"{stats['mean_length']:.0f} steps")
     if stats["failure_reasons"]:
         print("failures:", ", ".join(f"{k} {v}" for k, v in sorted(stats["failure_reasons"].items())))
     return 0

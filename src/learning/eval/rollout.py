@@ -27,7 +27,7 @@ import numpy as np
 from dexcraft_pb.episodes import ClosestApproach, FrameRecorder, Recorder, run_episode
 from dexcraft_pb.experts.runner import ExpertAgent
 from dexcraft_pb.io import write_atomic
-from dexcraft_pb.keys import STAGE_NAMES
+from dexcraft_pb.keys import STAGE_RATE_NAMES
 from dexcraft_pb.registration import make
 from dexcraft_pb.sim.video import write_gif
 
@@ -100,7 +100,7 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
             "n_episodes": n,
             "pc_success": 100.0 * k / n,
             "ci95": [100.0 * lo, 100.0 * hi],
-            "stage_rates": {s: float(np.mean([r["stages"][s] for r in results])) for s in STAGE_NAMES},
+            "stage_rates": {s: float(np.mean([r["stages"][s] for r in results])) for s in STAGE_RATE_NAMES},
             "avg_sum_reward": float(np.mean([r["sum_reward"] for r in results])),
             "avg_max_reward": float(np.mean([r["max_reward"] for r in results])),
             "mean_length": float(np.mean([r["length"] for r in results])),

@@ -28,7 +28,7 @@ def test_eval_info_layout_and_worker_independence(tmp_path):
                    max_episode_steps=30)
     saved = json.loads((tmp_path / "a" / "eval_info.json").read_text())
     assert saved["aggregated"]["pc_success"] == 0.0 and saved["policy"] == "zero"
-    assert set(saved["aggregated"]["stage_rates"]) == {"grasp", "align", "trigger"}
+    assert set(saved["aggregated"]["stage_rates"]) == {"grasp", "held", "align", "trigger"}
     assert len(saved["aggregated"]["ci95"]) == 2 and len(saved["per_episode"]) == 3
     assert saved["per_episode"][0]["seed"] == 5 and saved["per_episode"][0]["fail_reason"] == "no_grasp"
     assert saved["per_episode"][0]["closest_position_error"] is None  # never grasped: no miss distance
