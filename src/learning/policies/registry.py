@@ -18,6 +18,7 @@ from dexcraft_pb.errors import UnknownNameError
 # name -> the package that defines its METHOD (paper row in the package docstring; DESIGN §9 for the names).
 METHOD_PACKAGES: dict[str, str] = {
     "hp_scratch": "learning.policies.hp_scratch",
+    "hp_pretrain": "learning.policies.hp_pretrain",
     "oracle": "learning.policies.oracle",
 }
 DEFAULT_METHOD = "hp_scratch"

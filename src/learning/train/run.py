@@ -40,11 +40,14 @@ def level_config(policy_class: type, preset: str = "laptop", overrides: dict[str
 def train_level(task: str, demos: str | Path, out: str | Path, level: str, method: str = DEFAULT_METHOD,
                 preset: str = "laptop", steps: int | None = None, batch_size: int | None = None, seed: int = 0,
                 progress: bool = True, stop_after: int | None = None,
-                overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+                overrides: dict[str, Any] | None = None,
+                init_from: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train (or resume) ``level`` of ``method`` into the run folder ``out``; returns the trainer's summary.
 
     ``steps`` / ``batch_size``: None takes the preset's. ``overrides``: config fields of that level (e.g.
     ``goal_noise``, ``scene_points``); a field the level does not have is an error, a None value is ignored.
+    ``init_from``: keyword arguments of the policy's ``initialise_from`` (e.g. ``run``, ``transfer``), called
+    after ``prepare``; what it returns (where the weights came from) is kept in the run's meta as ``init_from``.
     """
     policy_class = level_policy(method, level)
     dataset = open_demos(demos, task, required_keys=policy_class.required_keys)
@@ -58,9 +61,25 @@ def train_level(task: str, demos: str | Path, out: str | Path, level: str, metho
     meta = {"name": f"train {level} {task}", "kind": policy_class.kind, "method": method, "task": task,
             "demos": str(demos), "num_demos": len(dataset), "subgoals": subgoal_rule(dataset.meta),
             "policy_config": config.to_dict(), "batch_size": training.batch_size}
+    if init_from is not None:
+        meta["init_from"] = initialise_level(policy, method, level, out, init_from)
     summary = train(policy, sampler.sample, training, out, run_meta=meta, progress=progress, stop_after=stop_after)
     summary["samples_per_s"] = round(summary["steps_per_s"] * training.batch_size, 1)
     return summary
+
+
+def initialise_level(policy: Any, method: str, level: str, out: str | Path, init_from: dict[str, Any]) -> Any:
+    """Load pretrained weights into a fresh ``policy`` (``--init-from``); a resumed run must name the same."""
+    initialise = getattr(policy, "initialise_from", None)
+    if initialise is None:
+        raise DexcraftError(f"the {level} level of method {method!r} cannot be initialised from a run (--init-from)")
+    record = initialise(**init_from)
+    checkpoint = checkpoint_path(out)
+    if checkpoint.exists():
+        saved = checkpoint_meta(load_checkpoint(checkpoint)).get("init_from")
+        if saved != record:
+            raise DexcraftError(f"{out}: holds a run initialised from something else; use a new --out")
+    return record
 
 
 def refuse_another_policy_config(out: str | Path, policy_config: Any) -> None:

@@ -15,7 +15,7 @@ from torch import Tensor, nn
 
 from dexcraft_pb.demos.dataset import DemoDataset
 from learning.data.augment import jitter, perturb_keypoints, random_point_subset
-from learning.data.keys import ACTION, GOAL_HAND_KP, LOW_OBS_KEYS, OBS, POLICY_STATE_DIM, STAGE
+from learning.data.keys import ACTION, GOAL_HAND_KP, LOW_OBS_KEYS, OBS, STAGE
 from learning.data.normalizer import MinMaxNormalizer
 from learning.data.windows import DemoWindows, state_vector
 from learning.modules.diffusion import GoalConditionedDiffusion
@@ -39,7 +39,8 @@ class GoalDiffusionPolicy(PolicyModel):
         super().__init__(config)
         self.net = GoalConditionedDiffusion(config.network)
         self.action_norm = MinMaxNormalizer(config.action_dim)
-        self.state_norm = MinMaxNormalizer(POLICY_STATE_DIM, eps=STATE_MIN_SPAN)
+        # POLICY_STATE_DIM for LEAP; the canonical space's wider state for pretraining and transfer
+        self.state_norm = MinMaxNormalizer(config.network.encoder.state_dim, eps=STATE_MIN_SPAN)
 
     @classmethod
     def make_sampler(cls, dataset: DemoDataset, config: GoalDiffusionPolicyConfig, batch_size: int) -> DemoWindows:
