@@ -17,16 +17,29 @@ def cmd_train(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     overrides = {"scene_points": args.scene_points, "object_share": args.object_share,
                  "goal_noise": args.goal_noise, "goal_rotation_noise_deg": args.goal_rotation_noise,
-                 "goal_noise_min_stage": args.goal_noise_stage}
+                 "goal_noise_min_stage": args.goal_noise_stage,
+                 "mask_unused_slots": True if args.mask_unused_slots else None}
     summary = train_level(args.task, args.demos, args.out, args.level, method=args.method, preset=args.config,
                           steps=args.steps, batch_size=args.batch_size, seed=args.seed, progress=not args.json,
-                          overrides=overrides)
+                          overrides=overrides, init_from=_init_from(args))
     if args.json:
         print(json.dumps(summary))
     else:
         print(f"trained {args.level} level of {args.task} to step {summary['step']} in {args.out} "
               f"(final loss {summary['final_loss']:.4g}, {summary['samples_per_s']} samples/s)")
     return 0
+
+
+def _init_from(args: argparse.Namespace) -> dict[str, str] | None:
+    """``--init-from RUN [--transfer T] [--normalizer N]`` as the keyword arguments of ``initialise_from``."""
+    from learning.train.init_options import DEFAULT_NORMALIZER, DEFAULT_TRANSFER
+
+    if args.init_from is None:
+        if args.transfer or args.normalizer:
+            raise DexcraftError("--transfer and --normalizer apply only with --init-from RUN")
+        return None
+    return {"run": args.init_from, "transfer": args.transfer or DEFAULT_TRANSFER,
+            "normalizer": args.normalizer or DEFAULT_NORMALIZER}
 
 
 def cmd_eval(args: argparse.Namespace) -> int:

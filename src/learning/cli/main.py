@@ -72,6 +72,23 @@ def _json_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
+def _add_init_flags(train: argparse.ArgumentParser) -> None:
+    """``dexcraft train`` flags of methods whose low level starts from a pretraining run (hp_pretrain)."""
+    from learning.train.init_options import NORMALIZERS, TRANSFERS
+
+    train.add_argument("--init-from", metavar="RUN", help="low level: start from this pretraining run's weights "
+                                                          "(dexcraft pretrain --out)")
+    train.add_argument("--transfer", choices=TRANSFERS,
+                       help="with --init-from: full loads encoder and diffusion decoder, encoder only the "
+                            "observation encoder (the decoder re-initialised); default full")
+    train.add_argument("--normalizer", choices=NORMALIZERS,
+                       help="with --init-from: action/state normalisers refitted on the task demos or kept from "
+                            "pretraining; default task")
+    train.add_argument("--mask-unused-slots", action="store_true",
+                       help="hp_pretrain low level: leave the 6 canonical action slots LEAP does not fill out of "
+                            "the loss (default: all 28, as the paper)")
+
+
 def build_parser() -> Parser:
     parser = Parser(prog="dexcraft", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
@@ -192,6 +209,7 @@ def build_parser() -> Parser:
                             "lost among hand points (default: 0, a uniform subset)")
     train.add_argument("--seed", type=int, default=0, help="seed of weights, batches and noise (default: %(default)s)")
     train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
+    _add_init_flags(train)
     _json_flag(train)
     train.set_defaults(func=learn.cmd_train)
 
@@ -280,6 +298,9 @@ def build_parser() -> Parser:
     from learning.cli.pretrain import add_pretrain_data_parser  # pretrain-data generate|stats|inspect
 
     add_pretrain_data_parser(sub, _positive, _json_flag, Parser)
+    from learning.cli.pretrain_learn import add_pretrain_parsers  # pretrain, eval-pretrain
+
+    add_pretrain_parsers(sub, _positive, _json_flag)
     return parser
 
 

@@ -89,6 +89,13 @@ class CanonicalDiffusionPolicy(GoalDiffusionPolicy):
             raise DexcraftError(f"a {config.hand}-hand level cannot train on {dataset.meta.get('hand')!r} demos")
         return CanonicalDemoWindows(dataset, n_obs=net.n_obs_steps, horizon=net.horizon, batch_size=batch_size)
 
+    @classmethod
+    def from_run(cls, run: str | Path, task: str | None = None, use_ema: bool = True) -> CanonicalDiffusionPolicy:
+        try:
+            return super().from_run(run, task=task, use_ema=use_ema)
+        except (TypeError, ValueError) as err:  # a 22-D (hp_scratch) or otherwise foreign low level
+            raise DexcraftError(f"{run}: not a canonical (28-D) low level ({err})") from None
+
     def compute_loss(self, batch: TensorDictBase) -> Tensor:
         if not (self.config.mask_unused_slots and self.config.hand == "leap"):
             return super().compute_loss(batch)

@@ -18,11 +18,8 @@ import torch
 from dexcraft_pb.errors import DexcraftError
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint
 from learning.policies.hp_pretrain.low import CanonicalDiffusionConfig, CanonicalDiffusionPolicy
+from learning.train.init_options import DEFAULT_NORMALIZER, DEFAULT_TRANSFER, NORMALIZERS, TRANSFERS
 
-TRANSFERS = ("full", "encoder")
-NORMALIZERS = ("task", "pretrain")
-DEFAULT_TRANSFER = "full"
-DEFAULT_NORMALIZER = "task"
 # state_dict prefixes each choice loads
 _TRANSFER_PREFIXES = {"full": ("net.",), "encoder": ("net.encoder.",)}
 _NORMALIZER_PREFIXES = ("action_norm.", "state_norm.")
