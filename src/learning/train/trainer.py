@@ -82,8 +82,9 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
     model.train()
     with log_path.open("a", newline="") as log_file:
         writer = csv.writer(log_file)
-        if step == 0:
+        if log_path.stat().st_size == 0:  # a fresh log, or one a kill left before its header reached the disk
             writer.writerow(["step", "loss", "lr"])
+            log_file.flush()
         while step < config.steps and (stop_after is None or step - start_step < stop_after):
             batch = sample_batch()
             loss = model.compute_loss(batch)
