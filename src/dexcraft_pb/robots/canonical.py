@@ -12,14 +12,18 @@ States: ``qpos``, ``qvel`` and ``prev_target`` in the same 28-D layout (6 "arm" 
 their Table 9 slots; a Shadow joint LEAP lacks stays zero.
 
 The six arm slots are zero for both hands. The two hands store different things there: a G2D state the floating
-palm's pose (xyz m + rotation vector rad; its velocity, its commanded target), a LEAP state the six xArm joint
-angles (velocities, targets). Measured on small sets (3 G2D trajectories, 2 pliers expert demos; ``python -m
-dexcraft_pb.robots.canonical`` prints the table for any two folders): the G2D palm xyz spans about
-[-0.25, 0.3] m and its rotation vector [-3, 3] rad, the xArm joints [-1.2, 1.9] rad — same slots, unrelated
-quantities on overlapping scales, so a network pretrained on one reads the other as a wrong palm pose. What
-the slots would carry in common, the palm pose, is already in ``eef_pose`` with one meaning for both hands
-(``palm`` / ``palm_lower`` pose in the world), so zeroing the arm slots loses no pose information; the palm
-velocity and the commanded palm target, which a LEAP state does not observe, are dropped for both alike.
+palm's pose (xyz m + rotation vector rad; its velocity; its commanded target), a LEAP state the six xArm joint
+angles (their velocities and targets). Measured on small sets (3 G2D trajectories, 2 pliers expert demos;
+``python -m dexcraft_pb.robots.canonical G2D_DIR DEMO_DIR`` prints the table for any two folders): G2D ``qpos``
+slots 0-5 span [-0.42, 0.16], [-0.29, 0.31], [0.16, 0.48] m and [-2.2, 2.1], [-2.9, 2.9], [-2.2, 2.2] rad; the
+LEAP ones [-0.05, 0.1], [-0.67, 0.45], [-1.48, -0.04], [-0.08, 0.15], [0.59, 1.17], [-1.9, -0.02] rad. The same
+slots hold unrelated quantities on overlapping scales, so a network pretrained on one would read the other as a
+wrong palm pose. What the slots would carry in common, the palm pose, is already in ``eef_pose`` with one
+meaning for both hands (the ``palm`` / ``palm_lower`` pose in the world; measured xyz [-0.42, 0.16] x [-0.29,
+0.31] x [0.16, 0.48] m for G2D and [-0.34, -0.09] x [0.03, 0.11] x [0.17, 0.51] m for pliers: one workspace),
+so zeroing the arm slots loses no pose information. The palm velocity and the commanded palm target, which a
+LEAP state does not observe, are dropped for both alike. (Putting the end-effector pose in the slots for both
+would duplicate ``eef_pose``.)
 
 Sub-goal keypoints need no mapping: the 16 keypoints of the two hands correspond link by link
 (``joint_orders.LEAP_KEYPOINT_LINKS`` / ``SHADOW_KEYPOINT_LINKS``): palm_lower = palm; index mcp_joint, pip,
