@@ -23,6 +23,7 @@ from typing import Any
 
 from dexcraft_pb.pretrain.dexonomy import iter_dexonomy_grasps
 from dexcraft_pb.pretrain.folder import GenerationError
+from dexcraft_pb.pretrain.grasp_types import TYPE_WEIGHTS
 from dexcraft_pb.pretrain.objects import default_cache_dir
 from dexcraft_pb.pretrain.storage import PretrainStore
 from dexcraft_pb.pretrain.tasks import AttemptResult, JobSpec
@@ -55,6 +56,8 @@ class GenerateConfig:
         synth_group: synthesizer attempts that share one object, grasp type and synthesis call.
         max_attempts: stop after this many attempts in total (default: 20 x num + 100).
         trajectory: the per-trajectory settings.
+        type_weights: how the synthesizer picks grasp types (``grasp_types.TYPE_WEIGHTS``): ``"uniform"``
+            cycles the 31 types; ``"paper"`` draws them in the proportions of the paper's Table 10.
     """
 
     source: str
@@ -70,6 +73,7 @@ class GenerateConfig:
     synth_group: int = DEFAULT_SYNTH_GROUP
     max_attempts: int | None = None
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    type_weights: str = "uniform"
 
     def effective_trajectory(self) -> TrajectoryConfig:
         t = self.trajectory
@@ -88,6 +92,10 @@ def _validate(config: GenerateConfig) -> tuple[str | None, tuple[str, ...]]:
         raise GenerationError(f"--num must be at least 1, got {config.num}")
     if config.workers < 1:
         raise GenerationError(f"--workers must be at least 1, got {config.workers}")
+    if config.type_weights not in TYPE_WEIGHTS:
+        raise GenerationError(f"unknown --type-weights {config.type_weights!r}; choices: {', '.join(TYPE_WEIGHTS)}")
+    if config.type_weights != "uniform" and config.source != "synth":
+        raise GenerationError("--type-weights applies to --source synth (Dexonomy files carry their own types)")
     if config.shard_size < 1 or config.synth_group < 1:
         raise GenerationError("shard size and synthesizer group must be at least 1")
     if config.source == "synth":
@@ -117,7 +125,9 @@ def _validate(config: GenerateConfig) -> tuple[str | None, tuple[str, ...]]:
 def _identity(config: GenerateConfig, source_root: str | None, files: tuple[str, ...]) -> dict[str, Any]:
     """The settings a folder is bound to: a rerun must repeat them to resume it (JSON-normal: lists, not
     tuples, so it compares equal to what a folder's pretrain.json holds)."""
+    weights = {} if config.type_weights == "uniform" else {"type_weights": config.type_weights}  # as before
     return json.loads(json.dumps({
+        **weights,
         "source": config.source,
         "source_path": source_root,
         "num_source_grasps": len(files),
@@ -153,7 +163,7 @@ def generate(config: GenerateConfig, progress: bool = True) -> dict[str, Any]:
     store = PretrainStore(config.out, identity, config.num)
     max_attempts = config.max_attempts or 20 * config.num + 100
     job = JobSpec(config.source, source_root, files, int(config.seed), config.group_size,
-                  config.effective_trajectory(), str(default_cache_dir() / "meshes"))
+                  config.effective_trajectory(), str(default_cache_dir() / "meshes"), config.type_weights)
     started, wall0 = time.time(), time.perf_counter()
     attempts0, accepted0 = store.num_attempts, store.num_accepted
     cpu_s, errors = 0.0, 0

@@ -140,6 +140,10 @@ def grasp_type(key: int | str) -> GraspType:
     return found
 
 
+# How the synthesizer source picks grasp types: cycling through the 31 (uniform) or with Table 10's counts.
+TYPE_WEIGHTS: tuple[str, ...] = ("uniform", "paper")
+
+
 def g2d_pretrain_types() -> tuple[GraspType, ...]:
     """The 31 types the paper's Table 10 lists, in id order."""
     return tuple(gt for gt in GRASP_TYPES if gt.in_g2d_pretrain)

@@ -42,6 +42,7 @@ class JobSpec:
     group_size: int
     trajectory: TrajectoryConfig
     cache_dir: str  # where workers write re-centred meshes (the parent copies used ones into the dataset)
+    type_weights: str = "uniform"  # grasp_types.TYPE_WEIGHTS
 
 
 @dataclass
@@ -74,13 +75,23 @@ def _paper_types() -> tuple[str, ...]:
     return tuple(gt.name for gt in g2d_pretrain_types())
 
 
+def task_type(seed: int, task: int, weights: str) -> str:
+    """The grasp type of synthesizer task ``task``: cycled (``uniform``), or drawn from its own stream with the
+    paper's Table 10 counts as weights (``paper``)."""
+    types = _paper_types()
+    if weights == "uniform":
+        return types[task % len(types)]
+    counts = np.array([gt.g2d_pretrain_trajectories for gt in g2d_pretrain_types()], dtype=np.float64)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 2, task]))
+    return types[int(rng.choice(len(types), p=counts / counts.sum()))]
+
+
 def _synth_task(job: JobSpec, context: AttemptContext, task: int, first: int) -> list[AttemptResult]:
     from dexcraft_pb.pretrain.synth import SynthConfig, synthesize_grasps
 
-    types = _paper_types()
     # Both cycle with the task: 8 kinds and 31 types are coprime, so every pairing comes up once in 248 tasks
-    # and every type once in 31.
-    type_name = types[task % len(types)]
+    # and every type once in 31 (with paper weights the type is drawn instead).
+    type_name = task_type(job.seed, task, job.type_weights)
     rng = np.random.default_rng(_group_seed(job.seed, task))
     attempts = range(max(first, task * job.group_size), (task + 1) * job.group_size)
     source = f"synth:{task}"

@@ -36,6 +36,11 @@ def add_pretrain_data_parser(sub: Any, positive: Callable[[str], int],
     gen.add_argument("--store-pointcloud", action="store_true",
                      help="keep float16 clouds per step instead of re-rendering them at load time (~9 kB per step)")
     gen.add_argument("--shard-size", type=positive, default=256, help="trajectories per shard (default: %(default)s)")
+    from dexcraft_pb.pretrain.grasp_types import TYPE_WEIGHTS
+
+    gen.add_argument("--type-weights", choices=TYPE_WEIGHTS, default="uniform",
+                     help="synth: grasp types cycled uniformly or drawn with the paper's Table 10 counts as weights "
+                          "(default: %(default)s)")
     gen.add_argument("--max-attempts", type=positive, help="give up after this many attempts (default 20 x num + 100)")
     json_flag(gen)
     gen.set_defaults(func=cmd_pretrain_generate)
@@ -72,7 +77,7 @@ def cmd_pretrain_generate(args: argparse.Namespace) -> int:
     config = GenerateConfig(source=kind, source_path=path, num=args.num, out=args.out, workers=args.workers,
                             seed=args.seed, ray_address=args.ray, approach_only=args.approach_only,
                             store_pointcloud=args.store_pointcloud, shard_size=args.shard_size,
-                            max_attempts=args.max_attempts)
+                            max_attempts=args.max_attempts, type_weights=args.type_weights)
     summary = generate(config, progress=not args.json)
     if args.json:
         print(json.dumps(summary))
