@@ -32,7 +32,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def _init_from(args: argparse.Namespace) -> dict[str, str] | None:
     """``--init-from RUN [--transfer T] [--normalizer N]`` as the keyword arguments of ``initialise_from``."""
-    from learning.train.init_options import DEFAULT_NORMALIZER, DEFAULT_TRANSFER
+    from learning.init_options import DEFAULT_NORMALIZER, DEFAULT_TRANSFER
 
     if args.init_from is None:
         if args.transfer or args.normalizer:

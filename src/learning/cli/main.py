@@ -74,7 +74,7 @@ def _json_flag(parser: argparse.ArgumentParser) -> None:
 
 def _add_init_flags(train: argparse.ArgumentParser) -> None:
     """``dexcraft train`` flags of methods whose low level starts from a pretraining run (hp_pretrain)."""
-    from learning.train.init_options import NORMALIZERS, TRANSFERS
+    from learning.init_options import NORMALIZERS, TRANSFERS
 
     train.add_argument("--init-from", metavar="RUN", help="low level: start from this pretraining run's weights "
                                                           "(dexcraft pretrain --out)")

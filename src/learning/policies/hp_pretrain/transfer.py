@@ -17,8 +17,8 @@ import torch
 
 from dexcraft_pb.errors import DexcraftError
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint
+from learning.init_options import DEFAULT_NORMALIZER, DEFAULT_TRANSFER, NORMALIZERS, TRANSFERS
 from learning.policies.hp_pretrain.low import CanonicalDiffusionConfig, CanonicalDiffusionPolicy
-from learning.train.init_options import DEFAULT_NORMALIZER, DEFAULT_TRANSFER, NORMALIZERS, TRANSFERS
 
 # state_dict prefixes each choice loads
 _TRANSFER_PREFIXES = {"full": ("net.",), "encoder": ("net.encoder.",)}
