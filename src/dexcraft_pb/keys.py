@@ -78,6 +78,7 @@ RGB = "rgb"
 GOAL_HAND_KP = "goal_hand_kp"
 ACTION = "action"
 STAGE = "stage"
+TOOL_POSE = "tool_pose"  # the tool's (a G2D object's) pose per step: xyz + quaternion xyzw
 SUCCESS = "success"
 # The task's per-step boolean signals (``DexToolTask.evaluate``), stored in every demo step: one per stage, named
 # after it (its condition holds in this state: the tool grasped, on the goal pose, triggered), then success.

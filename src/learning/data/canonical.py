@@ -14,6 +14,7 @@ and saves in its checkpoints, so a resumed run draws the batches an uninterrupte
 
 from __future__ import annotations
 
+import json
 from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,6 +25,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from dexcraft_pb.demos.dataset import DemoDataset
 from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.keys import QPOS, TOOL_POSE
 from dexcraft_pb.robots.canonical import action_to_canonical, state_to_canonical
 from learning.data.keys import (
     ACTION,
@@ -43,6 +45,11 @@ from learning.data.windows import DemoWindows
 # ranges of all of them without reading 355k trajectories' files before the first step.
 NORMALIZER_TRAJECTORIES = 4096
 OPEN_TRAJECTORIES = 64  # memmapped trajectories kept open between batches
+# What a window reads from a trajectory: stored clouds, or the state the renderer poses the scene from.
+WINDOW_KEYS = (*LOW_OBS_KEYS, ACTION, GOAL_HAND_KP, STAGE)
+RENDER_KEYS = (*(k for k in WINDOW_KEYS if k not in (POINTCLOUD, POINT_LABELS)), TOOL_POSE)
+_NUMPY_DTYPES = {"torch.float32": np.float32, "torch.float16": np.float16, "torch.int64": np.int64,
+                 "torch.bool": np.bool_, "torch.uint8": np.uint8, "torch.float64": np.float64}
 
 
 def to_canonical(td: TensorDictBase, hand: str) -> TensorDict:
@@ -70,6 +77,20 @@ class CanonicalDemoWindows:
 
     def sample(self) -> TensorDict:
         return to_canonical(self.windows.sample(), "leap")
+
+
+def open_trajectory(path: Path, keys: tuple[str, ...]) -> dict[str, np.memmap]:
+    """``keys`` of a stored trajectory folder (a memmapped TensorDict) as read-only numpy memmaps.
+
+    Reads the folder's ``meta.json`` and maps only the files asked for: about a third of the cost of
+    ``TensorDict.load_memmap`` (which maps all ~22), and window sampling opens one trajectory per window.
+    """
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+        return {key: np.memmap(path / f"{key}.memmap", mode="r", shape=tuple(meta[key]["shape"]),
+                               dtype=_NUMPY_DTYPES[meta[key]["dtype"]]) for key in keys}
+    except (OSError, ValueError, KeyError) as err:
+        raise DexcraftError(f"{path}: unreadable trajectory ({type(err).__name__}: {err})") from None
 
 
 class _Trajectory:
@@ -121,25 +142,24 @@ class PretrainWindows:
         lengths = torch.tensor([t.length for t in self.trajectories], dtype=torch.int64)
         self.num_frames = int(lengths.sum())
         self._ends = lengths.cumsum(0)
-        self._open: OrderedDict[Path, TensorDict] = OrderedDict()
+        self._open: OrderedDict[Path, dict[str, np.memmap]] = OrderedDict()
         self._data: TensorDict | None = None
 
     def __len__(self) -> int:
         return len(self.trajectories)
 
-    def _memmap(self, path: Path) -> TensorDict:
-        td = self._open.get(path)
-        if td is None:
-            try:
-                td = TensorDict.load_memmap(path)
-            except (RuntimeError, ValueError, OSError, KeyError) as err:
-                raise DexcraftError(f"{path}: unreadable trajectory ({type(err).__name__})") from None
-            self._open[path] = td
+    def _memmap(self, traj: _Trajectory) -> dict[str, np.memmap]:
+        """The trajectory's files of the keys a window reads, memory-mapped (kept open for a while)."""
+        path = traj.path
+        arrays = self._open.get(path)
+        if arrays is None:
+            arrays = open_trajectory(path, WINDOW_KEYS if self._datasets[traj.folder] is None else RENDER_KEYS)
+            self._open[path] = arrays
             if len(self._open) > OPEN_TRAJECTORIES:
                 self._open.popitem(last=False)
         else:
             self._open.move_to_end(path)
-        return td
+        return arrays
 
     @property
     def data(self) -> TensorDict:
@@ -148,33 +168,36 @@ class PretrainWindows:
         if self._data is None:
             n = len(self.trajectories)
             picks = np.unique(np.linspace(0, n - 1, min(n, NORMALIZER_TRAJECTORIES)).round().astype(int))
-            frames = [self._memmap(self.trajectories[i].path).select(ACTION, *POLICY_STATE_KEYS).to_tensordict()
-                      for i in picks]
-            data = torch.cat(frames, dim=0).apply(lambda x: x.to(torch.float32))
+            keys = (ACTION, *POLICY_STATE_KEYS)
+            frames = [open_trajectory(self.trajectories[i].path, keys) for i in picks]
+            data = TensorDict({k: torch.cat([torch.from_numpy(np.array(f[k], dtype=np.float32)) for f in frames])
+                               for k in keys}, batch_size=[sum(len(f[ACTION]) for f in frames)])
             self._data = to_canonical(data, "shadow")
         return self._data
 
     def _window(self, traj: _Trajectory, start: int) -> dict[str, torch.Tensor]:
-        td = self._memmap(traj.path)
-        offsets = torch.arange(self.horizon) + start - (self.n_obs - 1)  # frame of each window step
-        frames = offsets.clamp(0, traj.length - 1)
+        td = self._memmap(traj)
+        offsets = np.arange(self.horizon) + start - (self.n_obs - 1)  # frame of each window step
+        frames = offsets.clip(0, traj.length - 1)
         obs_frames = frames[: self.n_obs]
-        out = {key: td[key][obs_frames].to(torch.float32)
-               for key in LOW_OBS_KEYS if key not in (POINTCLOUD, POINT_LABELS)}
+
+        def read(key: str, index: np.ndarray | int) -> torch.Tensor:
+            return torch.from_numpy(np.array(td[key][index], dtype=np.float32))  # a copy: memmaps are read-only
+
+        out = {key: read(key, obs_frames) for key in LOW_OBS_KEYS if key not in (POINTCLOUD, POINT_LABELS)}
         dataset = self._datasets[traj.folder]
         if dataset is None:
-            out[POINTCLOUD] = td[POINTCLOUD][obs_frames].to(torch.float32)
-            out[POINT_LABELS] = td[POINT_LABELS][obs_frames].to(torch.float32)
+            out[POINTCLOUD], out[POINT_LABELS] = read(POINTCLOUD, obs_frames), read(POINT_LABELS, obs_frames)
         else:
-            points, labels = dataset.render(traj.index, td["qpos"][obs_frames].numpy(),
-                                            td["tool_pose"][obs_frames].numpy())
+            points, labels = dataset.render(traj.index, np.asarray(td[QPOS][obs_frames]),
+                                            np.asarray(td[TOOL_POSE][obs_frames]))
             out[POINTCLOUD], out[POINT_LABELS] = torch.as_tensor(points), torch.as_tensor(labels)
-        action = td[ACTION][frames].to(torch.float32)
-        past_end = offsets >= traj.length
+        past_end = torch.from_numpy(offsets >= traj.length)
+        action = read(ACTION, frames)
         out[ACTION] = torch.where(past_end[:, None], torch.zeros_like(action), action)
-        out[IS_PAD] = (offsets < 0) | past_end
-        out[GOAL_HAND_KP] = td[GOAL_HAND_KP][start].to(torch.float32)
-        out[STAGE] = td[STAGE][start].to(torch.int64)
+        out[IS_PAD] = torch.from_numpy(offsets < 0) | past_end
+        out[GOAL_HAND_KP] = read(GOAL_HAND_KP, start)
+        out[STAGE] = torch.as_tensor(int(td[STAGE][start]), dtype=torch.int64)
         return out
 
     def sample(self) -> TensorDict:
