@@ -42,6 +42,9 @@ def test_matrix_commands_parse():
     assert len(commands) >= 9
     spray_low = [line for line in lines if line.startswith("spray_bottle: dexcraft train low")]
     assert len(spray_low) == 2 and all("--goal-noise 0.03" in line for line in spray_low)
+    # tox applies a factor condition to a line's first physical line only: conditional lines never continue
+    assert not [line for section in _sections().values() for line in section.get("commands", "").splitlines()
+                if re.match(r"^\s*!?[\w,]+:\s*dexcraft", line) and line.rstrip().endswith("\\")]
     for line in commands:
         argv = shlex.split(re.sub(r"\{env:(\w+)\}", lambda m: {"TASK": "pen", "DEMOS": "20"}.get(m[1], "x"), line))
         parser.parse_args(argv[1:])  # exits 2 on an unknown option
