@@ -13,6 +13,12 @@ Randomizations:
 Success Conditions:
     - the tool within 0.04 m and 30° of the goal pose, and
     - the button pressed past its threshold (ToolSpec.threshold, metres).
+
+Episode Length:
+    400 control steps (20 s at 20 Hz; the paper states none). The scripted expert's successful
+    episodes on seeds 100000-100029 (83% success) take 211 steps on average and 248 at most, so the
+    cap leaves a learned policy 1.9x the expert's time: room for a slower approach or a second try,
+    without letting a policy that has stalled run on.
 """
 
 from __future__ import annotations

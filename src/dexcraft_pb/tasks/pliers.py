@@ -13,6 +13,12 @@ Randomizations:
 Success Conditions:
     - the tool within 0.04 m and 30° of the goal pose, and
     - the jaws closed to at most the threshold angle (ToolSpec.threshold).
+
+Episode Length:
+    300 control steps (15 s at 20 Hz; the paper states none). The scripted expert's successful
+    episodes on seeds 100000-100029 (100% success) take 102 steps on average and 115 at most, so the
+    cap leaves a learned policy 2.9x the expert's time: room for a slower approach or a second try,
+    without letting a policy that has stalled run on.
 """
 
 from __future__ import annotations
