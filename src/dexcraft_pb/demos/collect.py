@@ -2,7 +2,9 @@
 
 Episodes run on seeds ``seed, seed+1, ...``; only successful ones are kept (a demonstration is a success).
 Every attempted seed is recorded in ``meta.json``, so a killed collection resumes at the next untried seed and
-reaches exactly ``num`` trajectories.
+reaches exactly ``num`` trajectories; resuming with another first seed is refused. The dataset writer holds the
+folder's lock for the whole collection: a second collection into the same folder waits for the first, then
+resumes what it left (and typically has nothing left to do), so no seed is ever stored twice.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from dexcraft_pb.demos.dataset import DatasetError, DemoDataset, DemoWriter, Trajectory
+from dexcraft_pb.demos.dataset import DatasetError, DemoDataset, DemoWriter, Trajectory, read_meta, trajectory_bytes
 from dexcraft_pb.episodes import Episode, FunctionAgent, Recorder, Transition, run_episode
 from dexcraft_pb.keys import observation_keys
 from dexcraft_pb.registration import make
@@ -48,40 +50,78 @@ def record_episode(env: DexToolTask, policy: Policy, seed: int) -> tuple[Traject
     return recorder.trajectory, outcome.info
 
 
+def first_seed(meta: dict[str, Any]) -> int | None:
+    """The seed a resumable folder's episodes started from (None while it records no attempt)."""
+    tried = [*meta.get("attempted_seeds", []), *meta.get("seeds", [])]
+    return min(tried) if tried else None
+
+
+def refuse_another_seed(writer: DemoWriter, seed: int) -> None:
+    """A folder resumes from its own first seed: asking for another one is an error, not silently ignored."""
+    first = first_seed(writer.meta)
+    if first is not None and first != seed:
+        raise DatasetError(f"{writer.root}: was started with --seed {first}, not {seed}; resume it with --seed "
+                           f"{first}, or use another --out")
+
+
+def first_demo_bytes(task: str | None = None, obs_mode: str | None = None,
+                     like: str | Path | None = None) -> int:
+    """About the size of the first trajectory a command writes (``dataset.trajectory_bytes`` at the task's
+    episode length), for the free-space check before it runs; ``task`` and ``obs_mode`` default to those of the
+    dataset folder ``like`` (the one it reads), and to the longest task and ``"all"`` where that is unreadable."""
+    from dexcraft_pb.registration import REGISTRY, task_names
+
+    if like is not None and (task is None or obs_mode is None):
+        try:
+            meta = read_meta(like)
+        except DatasetError:
+            meta = {}
+        task = task or meta.get("task")
+        obs_mode = obs_mode or meta.get("obs_mode")
+    known = task_names()
+    steps = (REGISTRY.entry(task).max_episode_steps if task in known
+             else max(REGISTRY.entry(name).max_episode_steps for name in known))
+    try:
+        return trajectory_bytes(obs_mode or "all", steps)
+    except KeyError:  # an unknown obs mode: the command itself reports it
+        return trajectory_bytes("all", steps)
+
+
 def collect_expert_demos(task: str, num: int, out: str | Path, seed: int = 0, obs_mode: str = "pointcloud",
                          max_attempts: int | None = None, progress: bool = True) -> dict[str, Any]:
     """Keep ``num`` successful expert episodes in ``out`` (resumes a partial folder); returns a summary."""
     from dexcraft_pb.experts import expert_for
     from dexcraft_pb.experts.runner import ExpertAgent
 
-    writer = DemoWriter(out, {"task": task, "hand": "leap", "source": "expert", "obs_mode": obs_mode})
-    attempted = list(writer.meta.get("attempted_seeds", []))
-    # Stored trajectories count as attempted even if the run died before recording the attempt.
-    tried = set(attempted) | set(writer.seeds())
-    next_seed = max(tried) + 1 if tried else seed
-    max_attempts = max_attempts or 10 * num
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    with DemoWriter(out, {"task": task, "hand": "leap", "source": "expert", "obs_mode": obs_mode}) as writer:
+        refuse_another_seed(writer, seed)
+        attempted = list(writer.meta.get("attempted_seeds", []))
+        # Stored trajectories count as attempted even if the run died before recording the attempt.
+        tried = set(attempted) | set(writer.seeds())
+        next_seed = max(tried) + 1 if tried else seed
+        max_attempts = max_attempts or 10 * num
+        bar = None
+        if progress:
+            from tqdm import tqdm
 
-        bar = tqdm(total=num, initial=len(writer), desc=f"collect {task}", unit="demo")
-    with make(task, obs_mode=obs_mode) as env:
-        agent = ExpertAgent(expert_for(task)(env))
-        while len(writer) < num and len(attempted) < max_attempts:
-            s = next_seed
-            next_seed += 1
-            recorder = TrajectoryRecorder()
-            outcome = run_episode(env, agent, s, [recorder])
-            attempted.append(s)
-            if outcome.success:
-                writer.add(recorder.trajectory)
-                if bar is not None:
-                    bar.update(1)
-            writer.update_meta(attempted_seeds=attempted)
-    if bar is not None:
-        bar.close()
-    return {"task": task, "num_trajectories": len(writer), "attempted": len(attempted),
-            "generation_success_rate": len(writer) / max(len(attempted), 1), "out": str(out)}
+            bar = tqdm(total=num, initial=len(writer), desc=f"collect {task}", unit="demo")
+        with make(task, obs_mode=obs_mode) as env:
+            agent = ExpertAgent(expert_for(task)(env))
+            while len(writer) < num and len(attempted) < max_attempts:
+                s = next_seed
+                next_seed += 1
+                recorder = TrajectoryRecorder()
+                outcome = run_episode(env, agent, s, [recorder])
+                attempted.append(s)
+                if outcome.success:
+                    writer.add(recorder.trajectory)
+                    if bar is not None:
+                        bar.update(1)
+                writer.update_meta(attempted_seeds=attempted)
+        if bar is not None:
+            bar.close()
+        return {"task": task, "num_trajectories": len(writer), "attempted": len(attempted),
+                "generation_success_rate": len(writer) / max(len(attempted), 1), "out": str(out)}
 
 
 def replay_actions(env: DexToolTask, seed: int, actions: np.ndarray) -> tuple[Trajectory, dict[str, Any]]:
@@ -123,24 +163,27 @@ def reobserve_demos(source: str | Path, out: str | Path, obs_mode: str = "pointc
     meta = {k: v for k, v in dataset.meta.items()
             if k not in ("format", "version", "num_trajectories", "num_steps", "seeds")}
     meta.update(obs_mode=obs_mode, reobserved_from=str(source))
-    writer = DemoWriter(out, meta)
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    with DemoWriter(out, meta) as writer:
+        bar = None
+        if progress:
+            from tqdm import tqdm
 
-        bar = tqdm(total=len(dataset), initial=len(writer), desc=f"reobserve {dataset.meta['task']}", unit="demo")
-    with make(dataset.meta["task"], obs_mode=obs_mode) as env:
-        for index in range(len(writer), len(dataset)):
-            td = dataset.trajectory(index)
-            seed = int(dataset.meta["seeds"][index])
-            trajectory, info = replay_actions(env, seed, td["action"].numpy())
-            same = all(np.array_equal(np.stack([row[key] for row in trajectory.steps]), td[key].numpy())
-                       for key in ("qpos", "tool_pose")) if len(trajectory) == len(td) else False
-            if not same or bool(info["success"]) != bool(td["success"][-1]):
-                raise DatasetError(f"{source}: trajectory {index} (seed {seed}) does not replay to its stored states")
-            writer.add(trajectory)
-            if bar is not None:
-                bar.update(1)
-    if bar is not None:
-        bar.close()
-    return {"task": dataset.meta["task"], "num_trajectories": len(writer), "obs_mode": obs_mode, "out": str(out)}
+            bar = tqdm(total=len(dataset), initial=len(writer), desc=f"reobserve {dataset.meta['task']}",
+                       unit="demo")
+        with make(dataset.meta["task"], obs_mode=obs_mode) as env:
+            for index in range(len(writer), len(dataset)):
+                td = dataset.trajectory(index)
+                seed = int(dataset.meta["seeds"][index])
+                trajectory, info = replay_actions(env, seed, td["action"].numpy())
+                same = all(np.array_equal(np.stack([row[key] for row in trajectory.steps]), td[key].numpy())
+                           for key in ("qpos", "tool_pose")) if len(trajectory) == len(td) else False
+                if not same or bool(info["success"]) != bool(td["success"][-1]):
+                    raise DatasetError(f"{source}: trajectory {index} (seed {seed}) does not replay to its "
+                                       "stored states")
+                writer.add(trajectory)
+                if bar is not None:
+                    bar.update(1)
+        if bar is not None:
+            bar.close()
+        return {"task": dataset.meta["task"], "num_trajectories": len(writer), "obs_mode": obs_mode,
+                "out": str(out)}

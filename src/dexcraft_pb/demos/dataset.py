@@ -31,7 +31,7 @@ from tensordict import TensorDict
 
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.io import write_atomic
+from dexcraft_pb.io import FolderLock, OutputError, fill_file, output_error, write_atomic
 from dexcraft_pb.keys import GOAL_HAND_KP, SIGNAL_KEYS
 
 FORMAT = "dexcraft-demos"
@@ -96,29 +96,84 @@ def _traj_name(index: int) -> str:
     return f"{TRAJ_PREFIX}{index:06d}"
 
 
+def write_tensordict(td: TensorDict, folder: Path) -> None:
+    """``td.memmap(folder)``'s files, written with ordinary writes instead of through memory maps.
+
+    ``memmap_like`` lays the folder out (tensordict's ``meta.json`` and one sparse file per key) without touching
+    a mapped page, and :func:`~dexcraft_pb.io.fill_file` writes each key's bytes: the same bytes as ``memmap``,
+    but a full disk is an ``OSError`` (ENOSPC) instead of a SIGBUS that kills the process.
+    """
+    like = td.memmap_like(folder, num_threads=0)
+    for key, leaf in like.items(include_nested=True, leaves_only=True):
+        fill_file(leaf.filename, td.get(key).contiguous().view(torch.uint8).numpy())
+    del like
+
+
+def trajectory_bytes(obs_mode: str, steps: int, state_scale: float = 1.0) -> int:
+    """About how many bytes a stored trajectory of ``steps`` steps in ``obs_mode`` takes (the free-space check
+    before a run); ``state_scale`` scales the per-step state (Shadow pretraining rows are 28/22 of LEAP's)."""
+    from dexcraft_pb.keys import N_KEYPOINTS, observation_keys
+    from dexcraft_pb.robots.joint_orders import LEAP_ACTION_DIM
+
+    specs = observation_keys(obs_mode)
+    per_step = sum(int(np.prod(spec.shape)) * (STORED_DTYPES[name].itemsize if name in STORED_DTYPES
+                                               else spec.dtype.itemsize) for name, spec in specs.items())
+    # action, tool and goal poses, joint position, goal_hand_kp (float32); stage, episode, step (int64); flags
+    per_step += 4 * (LEAP_ACTION_DIM + 7 + 7 + 1 + 3 * N_KEYPOINTS) + 8 * 3 + len(SIGNAL_KEYS) + 1
+    files = len(specs) + len(STEP_KEYS) + len(SIGNAL_KEYS) + 2  # + meta.json and traj_info.json
+    return int(steps * per_step * state_scale) + files * 4096  # a file takes at least one 4 kB block
+
+
 class DemoWriter:
     """Appends complete trajectories to a dataset folder; reopening the folder resumes it.
+
+    The writer holds the folder's :class:`~dexcraft_pb.io.FolderLock` from construction until :meth:`close`
+    (or the end of a ``with`` block, or its garbage collection): a second writer of the same folder waits for
+    it, then resumes what it left, so no index is ever written twice. A trajectory that cannot be written (a
+    full or read-only disk) is removed again and raises :class:`~dexcraft_pb.io.OutputError`; the folder then
+    still holds its earlier trajectories and a ``meta.json`` that matches them.
 
     Args:
         root: the dataset folder (created if missing).
         meta: task, hand, source, obs_mode and anything else to record; must match an existing folder's.
+        wait: wait for another writer of the folder (False: raise ``OutputError`` at once).
     """
 
-    def __init__(self, root: str | os.PathLike[str], meta: dict[str, Any]) -> None:
+    def __init__(self, root: str | os.PathLike[str], meta: dict[str, Any], wait: bool = True) -> None:
         self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
-        for stale in self.root.glob(f"{TMP_PREFIX}*"):
-            shutil.rmtree(stale, ignore_errors=True)  # a trajectory a killed writer never finished
-        meta_path = self.root / "meta.json"
-        if meta_path.exists():
-            existing = read_meta(self.root)
-            for key in ("task", "hand", "source", "obs_mode"):
-                if key in meta and existing.get(key) != meta[key]:
-                    raise DatasetError(f"{self.root}: holds {key}={existing.get(key)!r}, not {meta[key]!r}")
-            self.meta = {**existing, **meta}
-        else:
-            self.meta = {"format": FORMAT, "version": VERSION, "subgoals": DEFAULT_SUBGOAL_RULE, **meta}
-        self._write_meta()
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise output_error(self.root, err, "create the dataset folder") from None
+        self._merged_meta(meta)  # a folder of another task fails at once, not after waiting for its writer
+        self._lock = FolderLock(self.root, wait=wait)
+        try:
+            for stale in self.root.glob(f"{TMP_PREFIX}*"):
+                shutil.rmtree(stale, ignore_errors=True)  # a trajectory a killed writer never finished
+            self.meta = self._merged_meta(meta)  # again under the lock: the last writer may have changed it
+            self._write_meta()
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _merged_meta(self, meta: dict[str, Any]) -> dict[str, Any]:
+        if not (self.root / "meta.json").exists():
+            return {"format": FORMAT, "version": VERSION, "subgoals": DEFAULT_SUBGOAL_RULE, **meta}
+        existing = read_meta(self.root)
+        for key in ("task", "hand", "source", "obs_mode"):
+            if key in meta and existing.get(key) != meta[key]:
+                raise DatasetError(f"{self.root}: holds {key}={existing.get(key)!r}, not {meta[key]!r}")
+        return {**existing, **meta}
+
+    def close(self) -> None:
+        """Release the folder to other writers (the writer cannot add after this)."""
+        self._lock.release()
+
+    def __enter__(self) -> DemoWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def trajectory_names(self) -> list[str]:
         return sorted(p.name for p in self.root.glob(f"{TRAJ_PREFIX}*") if p.is_dir())
@@ -131,6 +186,8 @@ class DemoWriter:
 
     def add(self, trajectory: Trajectory, extra: dict[str, Any] | None = None) -> Path:
         """Write one complete trajectory (atomically) and update ``meta.json``."""
+        if not self._lock.held:
+            raise DatasetError(f"{self.root}: the writer was closed")
         index = len(self)
         final = self.root / _traj_name(index)
         tmp = self.root / f"{TMP_PREFIX}{index:06d}-{os.getpid()}"
@@ -138,13 +195,25 @@ class DemoWriter:
         rule = subgoal_rule(self.meta)
         if rule != DEFAULT_SUBGOAL_RULE:  # the set was relabelled: new trajectories follow its rule
             td[GOAL_HAND_KP] = torch.as_tensor(rule_labels(td, rule))
-        td.memmap(tmp, num_threads=0)
-        (tmp / "traj_info.json").write_text(json.dumps({"seed": trajectory.seed, "length": len(trajectory),
-                                                         **(extra or {})}))
-        os.replace(tmp, final)
-        self.meta.setdefault("seeds", []).append(int(trajectory.seed))
-        self._write_meta()
+        try:
+            write_tensordict(td, tmp)
+            (tmp / "traj_info.json").write_text(json.dumps({"seed": trajectory.seed, "length": len(trajectory),
+                                                             **(extra or {})}))
+            os.replace(tmp, final)
+        except OSError as err:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise self._lost(index, err) from None
+        try:
+            self._write_meta()
+        except OSError as err:  # meta.json must match the folders: take the trajectory out again
+            os.replace(final, tmp)
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise self._lost(index, err) from None
         return final
+
+    def _lost(self, index: int, err: OSError) -> OutputError:
+        return OutputError(f"{self.root}: cannot write trajectory {index} ({err.strerror or err}); the dataset "
+                           f"keeps its {index} complete trajectories, rerun to resume")
 
     def _write_meta(self) -> None:
         names = self.trajectory_names()
@@ -261,24 +330,34 @@ def relabel_subgoals(root: str | os.PathLike[str], rule: str = DEFAULT_SUBGOAL_R
     hand keypoints, stages and tool and goal poses, in place; returns how many trajectories changed.
 
     Each label file is rewritten under a temporary name and renamed over the old one, so a killed run leaves
-    every trajectory with either its old or its new labels, and rerunning it finishes the job.
+    every trajectory with either its old or its new labels, and rerunning it finishes the job. The folder's
+    writer lock is held throughout (another writer of the folder is waited for); a label file that cannot be
+    written (a full disk) is removed again and raises :class:`~dexcraft_pb.io.OutputError`.
     """
     if rule not in SUBGOAL_RULES:
         raise DatasetError(f"unknown sub-goal rule {rule!r}; rules: {', '.join(SUBGOAL_RULES)}")
-    dataset = DemoDataset(root)
-    changed = 0
-    for index, name in enumerate(dataset.names):
-        td = dataset.trajectory(index)
-        labels = rule_labels(td, rule)
-        old = td["goal_hand_kp"].numpy()
-        if labels.shape != old.shape:
-            raise DatasetError(f"{dataset.root / name}: goal_hand_kp is {old.shape}, the labels are {labels.shape}")
-        if np.array_equal(labels, old):
-            continue
-        path = dataset.root / name / f"{GOAL_HAND_KP}.memmap"
-        tmp = path.with_name(f"{TMP_PREFIX}{path.name}")
-        tmp.write_bytes(np.ascontiguousarray(labels).tobytes())
-        os.replace(tmp, path)
-        changed += 1
-    write_atomic(dataset.root / "meta.json", json.dumps({**dataset.meta, "subgoals": rule}, indent=2) + "\n")
+    DemoDataset(root)  # a missing or foreign folder fails before anything is locked or written
+    with FolderLock(root):
+        dataset = DemoDataset(root)  # again under the lock: another writer may have added to it
+        changed = 0
+        for index, name in enumerate(dataset.names):
+            td = dataset.trajectory(index)
+            labels = rule_labels(td, rule)
+            old = td["goal_hand_kp"].numpy()
+            if labels.shape != old.shape:
+                raise DatasetError(f"{dataset.root / name}: goal_hand_kp is {old.shape}, the labels are "
+                                   f"{labels.shape}")
+            if np.array_equal(labels, old):
+                continue
+            path = dataset.root / name / f"{GOAL_HAND_KP}.memmap"
+            tmp = path.with_name(f"{TMP_PREFIX}{path.name}")
+            try:
+                tmp.write_bytes(np.ascontiguousarray(labels).tobytes())
+                os.replace(tmp, path)
+            except OSError as err:
+                tmp.unlink(missing_ok=True)
+                raise OutputError(f"{dataset.root}: cannot write the labels of trajectory {index} "
+                                  f"({err.strerror or err}); rerun to finish the relabelling") from None
+            changed += 1
+        write_atomic(dataset.root / "meta.json", json.dumps({**dataset.meta, "subgoals": rule}, indent=2) + "\n")
     return changed

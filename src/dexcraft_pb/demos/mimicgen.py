@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexcraft_pb.demos.collect import TrajectoryRecorder, replay_actions
+from dexcraft_pb.demos.collect import TrajectoryRecorder, refuse_another_seed, replay_actions
 from dexcraft_pb.demos.dataset import DemoDataset, DemoWriter, Trajectory
 from dexcraft_pb.episodes import Episode, EpisodeOutcome
 from dexcraft_pb.experts.base import tcp_delta
@@ -410,7 +410,9 @@ def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed:
     the stored demos are the same bits either way.
 
     ``keep_failures`` stores failed generations too (to study them); by default only successes are kept.
-    ``meta.json`` accumulates the CPU seconds spent (``generation_cpu_s``) across resumed runs.
+    ``meta.json`` accumulates the CPU seconds spent (``generation_cpu_s``) across resumed runs. A folder resumes
+    from its own first seed (another ``seed`` is refused), and its writer lock makes a second augmentation into
+    the same folder wait for the first (``dataset.DemoWriter``).
     """
     config = config or MimicGenConfig()
     source_ds = DemoDataset(sources_dir)
@@ -418,64 +420,66 @@ def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed:
         raise ValueError(f"{sources_dir} holds {source_ds.meta.get('task')!r} demos, not {task!r}")
     sources = list(source_ds)
     obs_mode = source_ds.meta.get("obs_mode", "pointcloud")
-    writer = DemoWriter(out, {"task": task, "hand": "leap", "source": "mimicgen", "obs_mode": obs_mode,
-                              "source_dataset": str(sources_dir), "source_seeds": source_ds.meta.get("seeds"),
-                              "mimicgen_config": asdict(config)})
-    attempted = list(writer.meta.get("attempted_seeds", []))
-    failures: dict[str, int] = dict(writer.meta.get("failure_reasons", {}))
-    cpu_total = float(writer.meta.get("generation_cpu_s", 0.0))
-    modes: dict[str, int] = dict(writer.meta.get("attempt_modes", {}))
-    # Stored trajectories count as attempted even if the run died before recording the attempt.
-    tried = set(attempted) | set(writer.seeds())
-    next_seed = max(tried) + 1 if tried else seed
-    max_attempts = max_attempts or 20 * num
-    planner = AttemptPlanner(attempt_mode if obs_mode != "state" else "record", len(writer), len(attempted))
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    meta = {"task": task, "hand": "leap", "source": "mimicgen", "obs_mode": obs_mode,
+            "source_dataset": str(sources_dir), "source_seeds": source_ds.meta.get("seeds"),
+            "mimicgen_config": asdict(config)}
+    with DemoWriter(out, meta) as writer:
+        refuse_another_seed(writer, seed)
+        attempted = list(writer.meta.get("attempted_seeds", []))
+        failures: dict[str, int] = dict(writer.meta.get("failure_reasons", {}))
+        cpu_total = float(writer.meta.get("generation_cpu_s", 0.0))
+        modes: dict[str, int] = dict(writer.meta.get("attempt_modes", {}))
+        # Stored trajectories count as attempted even if the run died before recording the attempt.
+        tried = set(attempted) | set(writer.seeds())
+        next_seed = max(tried) + 1 if tried else seed
+        max_attempts = max_attempts or 20 * num
+        planner = AttemptPlanner(attempt_mode if obs_mode != "state" else "record", len(writer), len(attempted))
+        bar = None
+        if progress:
+            from tqdm import tqdm
 
-        bar = tqdm(total=num, initial=len(writer), desc=f"mimicgen {task}", unit="demo")
-    with ExitStack() as stack:
-        record_env = stack.enter_context(make(task, obs_mode=obs_mode))
-        state_env = record_env if obs_mode == "state" else stack.enter_context(make(task, obs_mode="state"))
-        while len(writer) < num and len(attempted) < max_attempts:
-            cpu_start = time.process_time()
-            s = next_seed
-            next_seed += 1
-            rng = np.random.default_rng(s)  # per-attempt generator: a resumed run makes the same attempts
-            mode = planner.choose()
-            modes[mode] = modes.get(mode, 0) + 1
-            trajectory, outcome = generate_episode(state_env if mode == "state" else record_env, sources, s, rng,
-                                                   config)
-            planner.record(mode, time.process_time() - cpu_start, len(trajectory))
-            success = outcome.success
-            reason = "" if success else outcome.fail_reason
-            if (success or keep_failures) and mode == "state" and record_env is not state_env:
-                replay_start = time.process_time()
-                actions = np.stack([row["action"] for row in trajectory.steps])
-                recorded, replay_info = replay_actions(record_env, s, actions)
-                planner.record("record", time.process_time() - replay_start, len(recorded))
-                if not states_match(trajectory, recorded) or bool(replay_info["success"]) != success:
-                    reason = reason or "replay_mismatch"
-                    success = False
-                trajectory = recorded
-            attempted.append(s)
-            planner.attempts += 1
-            if success or keep_failures:
-                writer.add(trajectory)
-                planner.successes += int(success)
-                if bar is not None:
-                    bar.update(1)
-            if reason:
-                failures[reason] = failures.get(reason, 0) + 1
-            cpu_total += time.process_time() - cpu_start
-            writer.update_meta(attempted_seeds=attempted, failure_reasons=failures,
-                               generation_cpu_s=round(cpu_total, 3), attempt_modes=modes)
-    if bar is not None:
-        bar.close()
-    return {"task": task, "num_trajectories": len(writer), "attempted": len(attempted),
-            "generation_success_rate": len(writer) / max(len(attempted), 1), "failure_reasons": failures,
-            "generation_cpu_s": round(cpu_total, 1),
-            "demos_per_cpu_min": round(60 * len(writer) / cpu_total, 2) if cpu_total else 0.0,
-            "attempt_modes": modes, "out": str(out)}
+            bar = tqdm(total=num, initial=len(writer), desc=f"mimicgen {task}", unit="demo")
+        with ExitStack() as stack:
+            record_env = stack.enter_context(make(task, obs_mode=obs_mode))
+            state_env = record_env if obs_mode == "state" else stack.enter_context(make(task, obs_mode="state"))
+            while len(writer) < num and len(attempted) < max_attempts:
+                cpu_start = time.process_time()
+                s = next_seed
+                next_seed += 1
+                rng = np.random.default_rng(s)  # per-attempt generator: a resumed run makes the same attempts
+                mode = planner.choose()
+                modes[mode] = modes.get(mode, 0) + 1
+                trajectory, outcome = generate_episode(state_env if mode == "state" else record_env, sources, s, rng,
+                                                       config)
+                planner.record(mode, time.process_time() - cpu_start, len(trajectory))
+                success = outcome.success
+                reason = "" if success else outcome.fail_reason
+                if (success or keep_failures) and mode == "state" and record_env is not state_env:
+                    replay_start = time.process_time()
+                    actions = np.stack([row["action"] for row in trajectory.steps])
+                    recorded, replay_info = replay_actions(record_env, s, actions)
+                    planner.record("record", time.process_time() - replay_start, len(recorded))
+                    if not states_match(trajectory, recorded) or bool(replay_info["success"]) != success:
+                        reason = reason or "replay_mismatch"
+                        success = False
+                    trajectory = recorded
+                attempted.append(s)
+                planner.attempts += 1
+                if success or keep_failures:
+                    writer.add(trajectory)
+                    planner.successes += int(success)
+                    if bar is not None:
+                        bar.update(1)
+                if reason:
+                    failures[reason] = failures.get(reason, 0) + 1
+                cpu_total += time.process_time() - cpu_start
+                writer.update_meta(attempted_seeds=attempted, failure_reasons=failures,
+                                   generation_cpu_s=round(cpu_total, 3), attempt_modes=modes)
+        if bar is not None:
+            bar.close()
+        return {"task": task, "num_trajectories": len(writer), "attempted": len(attempted),
+                "generation_success_rate": len(writer) / max(len(attempted), 1), "failure_reasons": failures,
+                "generation_cpu_s": round(cpu_total, 1),
+                "demos_per_cpu_min": round(60 * len(writer) / cpu_total, 2) if cpu_total else 0.0,
+                "attempt_modes": modes, "out": str(out)}
 
