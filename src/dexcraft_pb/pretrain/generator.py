@@ -141,7 +141,10 @@ def _tasks(first_attempt: int, group: int, max_attempts: int) -> TaskIter:
 
 
 def generate(config: GenerateConfig, progress: bool = True) -> dict[str, Any]:
-    """Fill ``config.out`` with ``config.num`` accepted trajectories (resuming what is there); a summary."""
+    """Fill ``config.out`` with ``config.num`` accepted trajectories (resuming what is there); a summary.
+
+    The folder is locked while it is written: a second generation into it waits for this one, then resumes.
+    """
     source_root, files = _validate(config)
     if config.ray_address is not None:
         try:
@@ -165,6 +168,7 @@ def generate(config: GenerateConfig, progress: bool = True) -> dict[str, Any]:
                    file=sys.stderr, dynamic_ncols=True, smoothing=0.05)
     done = store.num_accepted >= config.num or store.num_attempts >= max_attempts
     stream: Iterator[list[AttemptResult]] | None = None
+    failed = True  # until the loop ends normally: then a failure to write the run's log is the error to report
     try:
         if not done:
             tasks = _tasks(store.num_attempts, config.group_size, max_attempts)
@@ -191,13 +195,13 @@ def generate(config: GenerateConfig, progress: bool = True) -> dict[str, Any]:
                         break
                 if done:
                     break
+        failed = False
     finally:
         if stream is not None:
             with contextlib.suppress(Exception):
                 stream.close()  # type: ignore[attr-defined]
         if bar is not None:
             bar.close()
-        store.close()
         wall = time.perf_counter() - wall0
         accepted = store.num_accepted - accepted0
         run = {"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)), "wall_s": round(wall, 2),
@@ -208,7 +212,14 @@ def generate(config: GenerateConfig, progress: bool = True) -> dict[str, Any]:
                # Wall time x workers: what the run occupied (higher than CPU time when the machine is shared).
                "trajectories_per_wall_core_hour": round(accepted / (wall * config.workers / 3600.0), 1)
                if wall > 0 else None}
-        store.log_run(run)
+        try:
+            try:
+                store.log_run(run)
+            finally:
+                store.close()  # pretrain.json; the folder goes back to other writers whatever happened
+        except OSError:
+            if not failed:  # else the error that stopped the run is the one to report
+                raise
     summary = {
         "out": str(config.out),
         "num_trajectories": store.num_accepted,

@@ -4,19 +4,24 @@ Outcomes are written strictly in attempt order. A trajectory is renamed into pla
 logged after; a trajectory whose log line was lost to a ``kill -9`` is recognised by the attempt index in its
 ``traj_info.json``, and a log line cut off by a kill is dropped, so a rerun continues at the first attempt not
 yet written.
+
+The store holds the folder's writer lock (``dexcraft_pb.io.FolderLock``) from opening to :meth:`PretrainStore.close`:
+a second generation into the same folder waits for the first, then resumes it, so no attempt is written twice. A
+write that fails (a full or read-only disk) takes its partial item out again and raises ``OutputError``.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dexcraft_pb.demos.dataset import DemoWriter, Trajectory
+from dexcraft_pb.demos.dataset import DemoWriter, Trajectory, trajectory_bytes
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.io import write_atomic
+from dexcraft_pb.io import LOCK_NAME, FolderLock, output_error, write_atomic
 from dexcraft_pb.pretrain.attempt import NO_GRASP_REASONS
 from dexcraft_pb.pretrain.folder import (
     ATTEMPTS_FILE,
@@ -33,6 +38,14 @@ from dexcraft_pb.pretrain.folder import (
     shard_name,
 )
 from dexcraft_pb.pretrain.tasks import AttemptResult
+
+# Steps an accepted trajectory has at most (approach, squeeze, lift and holds; ~90 measured), for the size estimate.
+MAX_TRAJECTORY_STEPS = 300
+
+
+def first_trajectory_bytes(store_pointcloud: bool) -> int:
+    """About the size of the first trajectory a generation writes (the free-space check before it runs)."""
+    return trajectory_bytes("pointcloud" if store_pointcloud else "state", MAX_TRAJECTORY_STEPS, state_scale=28 / 22)
 
 
 class _PretrainTrajectory(Trajectory):
@@ -79,6 +92,19 @@ class PretrainStore:
 
     def __init__(self, root: str | Path, identity: dict[str, Any], num_requested: int) -> None:
         self.root = Path(root)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise output_error(self.root, err, "create the dataset folder") from None
+        self._lock = FolderLock(self.root)
+        self._writer: DemoWriter | None = None
+        try:
+            self._open(identity, num_requested)
+        except BaseException:
+            self._release()
+            raise
+
+    def _open(self, identity: dict[str, Any], num_requested: int) -> None:
         meta_path = self.root / META_FILE
         if meta_path.exists():
             meta = read_pretrain_meta(self.root)
@@ -86,14 +112,13 @@ class PretrainStore:
                 diff = sorted(k for k in identity if meta["generation"].get(k) != identity[k])
                 raise GenerationError(f"{self.root}: holds a generation with other settings ({', '.join(diff)}); "
                                       "rerun with the same settings to resume, or use a new --out")
-        elif self.root.exists() and any(self.root.iterdir()):
+        elif any(p.name != LOCK_NAME for p in self.root.iterdir()):
             raise GenerationError(f"{self.root}: exists and is not a G2D-Pretrain folder (no {META_FILE})")
         self.identity = identity
         self.shard_size = int(identity["shard_size"])
         self.num_requested = num_requested
         (self.root / OBJECTS_DIR).mkdir(parents=True, exist_ok=True)
         self.attempts = _read_attempts(self.root / ATTEMPTS_FILE)
-        self._writer: DemoWriter | None = None
         self._writer_shard = -1
         self._reconcile()
         shards = sorted(p for p in self.root.glob(f"{SHARD_PREFIX}*") if p.is_dir())
@@ -145,8 +170,7 @@ class PretrainStore:
     # ---- writing
 
     def _append_log(self, row: dict[str, Any]) -> None:
-        with (self.root / ATTEMPTS_FILE).open("a") as handle:
-            handle.write(json.dumps(row, sort_keys=True) + "\n")
+        _append_line(self.root / ATTEMPTS_FILE, row)
         self.attempts.append(row)
 
     def _shard_writer(self, index: int) -> DemoWriter:
@@ -156,6 +180,8 @@ class PretrainStore:
                     "obs_mode": "pointcloud" if self.identity["store_pointcloud"] else "state",
                     "pointcloud": "stored float16" if self.identity["store_pointcloud"] else "regenerate",
                     "shard": shard}
+            if self._writer is not None:
+                self._writer.close()
             self._writer = DemoWriter(self.root / shard_name(shard), meta)
             self._writer_shard = shard
         return self._writer
@@ -203,11 +229,38 @@ class PretrainStore:
         write_atomic(self.root / META_FILE, json.dumps(meta, indent=2, sort_keys=True) + "\n")
 
     def close(self) -> None:
-        self._write_meta()
+        """Write the metadata and give the folder up to other writers."""
+        try:
+            self._write_meta()
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+        self._lock.release()
 
     def log_run(self, run: dict[str, Any]) -> None:
-        with (self.root / RUNS_FILE).open("a") as handle:
-            handle.write(json.dumps(run, sort_keys=True) + "\n")
+        _append_line(self.root / RUNS_FILE, run)
+
+
+def _append_line(path: Path, row: dict[str, Any]) -> None:
+    """Append ``row`` as one JSON line; a line a full disk cut off is taken out again (``OutputError``)."""
+    line = memoryview((json.dumps(row, sort_keys=True) + "\n").encode())
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC, 0o666)
+    except OSError as err:
+        raise output_error(path, err) from None
+    try:
+        start = os.lseek(fd, 0, os.SEEK_END)
+        try:
+            while line:
+                line = line[os.write(fd, line):]
+        except OSError as err:
+            os.ftruncate(fd, start)
+            raise output_error(path, err) from None
+    finally:
+        os.close(fd)
 
 
 def _log_row(attempt: int, accepted: bool, reason: str, gtype: str, source: str, trajectory: int | None,
