@@ -12,6 +12,7 @@ are sorted by seed, so the output does not depend on the number of workers.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing as mp
@@ -26,7 +27,7 @@ import numpy as np
 
 from dexcraft_pb.episodes import ClosestApproach, FrameRecorder, Recorder, run_episode
 from dexcraft_pb.experts.runner import ExpertAgent
-from dexcraft_pb.io import write_atomic
+from dexcraft_pb.io import output_error, write_atomic, writing_folder
 from dexcraft_pb.keys import STAGE_NAMES
 from dexcraft_pb.registration import make
 from dexcraft_pb.sim.video import write_gif
@@ -69,52 +70,57 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
              out_dir: str | Path | None = None, n_videos: int = 2,
              meta: dict[str, Any] | None = None, obs_mode: str = "state",
              max_episode_steps: int | None = None) -> dict[str, Any]:
-    """Run ``episodes`` seeded episodes with ``workers`` processes; returns (and writes) the eval info."""
-    seeds = list(range(seed, seed + episodes))
-    workers = max(1, min(workers, episodes))
-    video_dir = str(Path(out_dir) / "videos") if out_dir is not None and n_videos > 0 else None
-    video_seeds = set(seeds[:n_videos]) if video_dir else set()
-    # Round-robin split; the first n_videos seeds record GIFs (in whichever worker runs them).
-    chunks = [seeds[i::workers] for i in range(workers)]
-    env_kwargs = {"obs_mode": obs_mode, **({"max_episode_steps": max_episode_steps} if max_episode_steps else {})}
-    jobs = [(task, factory, chunk, video_dir if set(chunk) & video_seeds else None, env_kwargs)
-            for chunk in chunks]
-    start = time.perf_counter()
-    if workers == 1:
-        parts = [_run_chunk(jobs[0], video_seeds)]
-    else:
-        with mp.get_context("spawn").Pool(workers, initializer=exit_with_parent,
-                                          initargs=(os.getpid(),)) as pool:
-            parts = pool.starmap(_run_chunk, [(job, video_seeds) for job in jobs])
-    elapsed = time.perf_counter() - start
-    results = sorted((r for part in parts for r in part), key=lambda r: r["seed"])
-    n = len(results)
-    k = sum(r["success"] for r in results)
-    lo, hi = wilson_interval(k, n)
-    info = {
-        "task": task,
-        "seeds": seeds,
-        **(meta or {}),
-        "per_episode": [{"episode_ix": i, **r} for i, r in enumerate(results)],
-        "aggregated": {
-            "n_episodes": n,
-            "pc_success": 100.0 * k / n,
-            "ci95": [100.0 * lo, 100.0 * hi],
-            "stage_rates": {s: float(np.mean([r["stages"][s] for r in results])) for s in STAGE_NAMES},
-            "avg_sum_reward": float(np.mean([r["sum_reward"] for r in results])),
-            "avg_max_reward": float(np.mean([r["max_reward"] for r in results])),
-            "mean_length": float(np.mean([r["length"] for r in results])),
-            # medians over the episodes that grasped (None when none did)
-            "median_closest_position_error": _median(r["closest_position_error"] for r in results),
-            "median_closest_rotation_error_deg": _median(r["closest_rotation_error_deg"] for r in results),
-            "eval_s": round(elapsed, 2),
-            "eval_ep_s": round(elapsed / n, 3),
-        },
-        "video_paths": [r["video"] for r in results if "video" in r],
-    }
-    if out_dir is not None:
-        write_atomic(Path(out_dir) / "eval_info.json", json.dumps(info, indent=2) + "\n")
-    return info
+    """Run ``episodes`` seeded episodes with ``workers`` processes; returns (and writes) the eval info.
+
+    ``out_dir`` is locked while the evaluation runs (``dexcraft_pb.io.FolderLock``): a second evaluation into the
+    same folder waits for this one. A video or ``eval_info.json`` that cannot be written raises ``OutputError``.
+    """
+    with writing_folder(out_dir) if out_dir is not None else contextlib.nullcontext():
+        seeds = list(range(seed, seed + episodes))
+        workers = max(1, min(workers, episodes))
+        video_dir = str(Path(out_dir) / "videos") if out_dir is not None and n_videos > 0 else None
+        video_seeds = set(seeds[:n_videos]) if video_dir else set()
+        # Round-robin split; the first n_videos seeds record GIFs (in whichever worker runs them).
+        chunks = [seeds[i::workers] for i in range(workers)]
+        env_kwargs = {"obs_mode": obs_mode, **({"max_episode_steps": max_episode_steps} if max_episode_steps else {})}
+        jobs = [(task, factory, chunk, video_dir if set(chunk) & video_seeds else None, env_kwargs)
+                for chunk in chunks]
+        start = time.perf_counter()
+        if workers == 1:
+            parts = [_run_chunk(jobs[0], video_seeds)]
+        else:
+            with mp.get_context("spawn").Pool(workers, initializer=exit_with_parent,
+                                              initargs=(os.getpid(),)) as pool:
+                parts = pool.starmap(_run_chunk, [(job, video_seeds) for job in jobs])
+        elapsed = time.perf_counter() - start
+        results = sorted((r for part in parts for r in part), key=lambda r: r["seed"])
+        n = len(results)
+        k = sum(r["success"] for r in results)
+        lo, hi = wilson_interval(k, n)
+        info = {
+            "task": task,
+            "seeds": seeds,
+            **(meta or {}),
+            "per_episode": [{"episode_ix": i, **r} for i, r in enumerate(results)],
+            "aggregated": {
+                "n_episodes": n,
+                "pc_success": 100.0 * k / n,
+                "ci95": [100.0 * lo, 100.0 * hi],
+                "stage_rates": {s: float(np.mean([r["stages"][s] for r in results])) for s in STAGE_NAMES},
+                "avg_sum_reward": float(np.mean([r["sum_reward"] for r in results])),
+                "avg_max_reward": float(np.mean([r["max_reward"] for r in results])),
+                "mean_length": float(np.mean([r["length"] for r in results])),
+                # medians over the episodes that grasped (None when none did)
+                "median_closest_position_error": _median(r["closest_position_error"] for r in results),
+                "median_closest_rotation_error_deg": _median(r["closest_rotation_error_deg"] for r in results),
+                "eval_s": round(elapsed, 2),
+                "eval_ep_s": round(elapsed / n, 3),
+            },
+            "video_paths": [r["video"] for r in results if "video" in r],
+        }
+        if out_dir is not None:
+            write_atomic(Path(out_dir) / "eval_info.json", json.dumps(info, indent=2) + "\n")
+        return info
 
 
 def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
@@ -145,7 +151,11 @@ def _run_chunk(job: tuple[str, PolicyFactory, list[int], str | None, dict[str, A
             result = run_policy_episode(env, policy, s, frames)
             if frames:
                 path = Path(video_dir) / f"eval_episode_{s}.gif"
-                write_gif(frames, path)
+                try:
+                    write_gif(frames, path)
+                except OSError as err:  # a full disk: no half-written GIF stays behind
+                    path.unlink(missing_ok=True)
+                    raise output_error(path, err) from None
                 result["video"] = str(path)
             results.append(result)
     return results

@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.io import write_atomic
+from dexcraft_pb.io import write_atomic, writing_folder
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint, save_checkpoint
 from learning.optim import TrainConfig, cosine_with_warmup, make_ema, make_optimizer, update_ema
 
@@ -43,8 +43,15 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
 
     ``stop_after`` ends this call early after that many steps (the run can be resumed later). Build the
     model after ``seed_everything(config.seed)``: its initial weights come from the generator at that time.
+    The run folder is locked while it trains (``dexcraft_pb.io.FolderLock``): a second training into the same
+    folder waits for this one, then resumes from its last checkpoint.
     """
-    run_dir = Path(run_dir)
+    with writing_folder(run_dir):
+        return _train(model, sample_batch, config, Path(run_dir), run_meta, progress, stop_after)
+
+
+def _train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig, run_dir: Path,
+           run_meta: dict[str, Any] | None, progress: bool, stop_after: int | None) -> dict[str, Any]:
     ckpt_path = checkpoint_path(run_dir)
     optimizer = make_optimizer(model, config)
     scheduler = cosine_with_warmup(optimizer, config.warmup_steps, config.steps)
