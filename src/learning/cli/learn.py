@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.io import check_output_dir
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -14,6 +15,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from learning.train.run import train_level
 
+    check_output_dir(args.out)
     torch.set_num_threads(args.threads)
     overrides = {"scene_points": args.scene_points, "object_share": args.object_share,
                  "goal_noise": args.goal_noise, "goal_rotation_noise_deg": args.goal_rotation_noise,
@@ -35,6 +37,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from learning.policies.registry import DEFAULT_METHOD, ActOptions, get_method
 
     run = Path(args.run)
+    # an oracle run gets its own default folder, so it never overwrites the policy's own evaluation
+    out = Path(args.out) if args.out else run / f"eval_{args.task}{'_oracle' if args.oracle else ''}"
+    check_output_dir(out)
     if args.oracle and args.method not in (DEFAULT_METHOD, "oracle"):
         raise DexcraftError(f"--oracle replaces the high level with demo sub-goals; it does not apply to "
                             f"--method {args.method}")
@@ -50,8 +55,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     options = ActOptions(seed=args.seed, subgoal_filter=args.subgoal_filter, subgoal_mode=args.subgoal == "mode",
                          execute_steps=args.execute_steps, demos=args.oracle)
     factory = method.actor(str(run), args.task, options)
-    # an oracle run gets its own default folder, so it never overwrites the policy's own evaluation
-    out = Path(args.out) if args.out else run / f"eval_{args.task}{'_oracle' if args.oracle else ''}"
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
                     meta={"run": str(run), "method": method.name, "subgoal_filter": args.subgoal_filter,

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.io import check_output_dir
 
 
 def add_pretrain_data_parser(sub: Any, positive: Callable[[str], int],
@@ -67,7 +68,9 @@ def _source(values: list[str]) -> tuple[str, str | None]:
 
 def cmd_pretrain_generate(args: argparse.Namespace) -> int:
     from dexcraft_pb.pretrain.generator import GenerateConfig, generate
+    from dexcraft_pb.pretrain.storage import first_trajectory_bytes
 
+    check_output_dir(args.out, first_trajectory_bytes(args.store_pointcloud))
     kind, path = _source(args.source)
     config = GenerateConfig(source=kind, source_path=path, num=args.num, out=args.out, workers=args.workers,
                             seed=args.seed, ray_address=args.ray, approach_only=args.approach_only,

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.io import write_atomic
+from dexcraft_pb.io import check_output_dir, write_atomic
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
     from learning.policies.registry import DEFAULT_METHOD, ActOptions, get_method
     from learning.train.run import train_level
 
+    check_output_dir(args.out)
     torch.set_num_threads(1)  # two threads collapse when the cores are shared; evaluation uses two processes
     budget = (QuickstartBudget(source_demos=2, augmented_demos=2, low_steps=20, low_batch=4, high_steps=10,
                                high_batch=2, eval_episodes=2) if args.fast

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from dexcraft_pb.errors import DexcraftError
+from dexcraft_pb.io import check_output_dir, check_output_file
 
 
 def print_json_last(payload: dict[str, Any]) -> None:
@@ -98,6 +99,10 @@ def cmd_expert(args: argparse.Namespace) -> int:
         raise DexcraftError(f"unknown task {args.task!r}; tasks: {', '.join(task_names())}")
     if args.episodes < 1:
         raise DexcraftError("--episodes must be at least 1")
+    if args.out:
+        check_output_dir(args.out)
+    if args.video:
+        check_output_file(args.video)
     stats = run_expert(args.task, args.episodes, seed=args.seed, progress=not args.json)
     if args.video:
         record_expert_gif(args.task, args.seed, Path(args.video))
@@ -146,6 +151,9 @@ def cmd_demos_collect(args: argparse.Namespace) -> int:
 
     if args.source != "expert":
         raise DexcraftError("only --source expert is available for collect; use `dexcraft demos teleop` for a person")
+    from dexcraft_pb.demos.collect import first_demo_bytes
+
+    check_output_dir(args.out, first_demo_bytes(args.task, args.obs))
     summary = collect_expert_demos(args.task, args.num, args.out, seed=args.seed, obs_mode=args.obs,
                                    progress=not args.json)
     if args.json:
@@ -157,8 +165,9 @@ def cmd_demos_collect(args: argparse.Namespace) -> int:
 
 
 def cmd_demos_reobserve(args: argparse.Namespace) -> int:
-    from dexcraft_pb.demos.collect import reobserve_demos
+    from dexcraft_pb.demos.collect import first_demo_bytes, reobserve_demos
 
+    check_output_dir(args.out, first_demo_bytes(obs_mode=args.obs, like=args.source))
     summary = reobserve_demos(args.source, args.out, obs_mode=args.obs, progress=not args.json)
     if args.json:
         print_json_last(summary)
@@ -170,6 +179,7 @@ def cmd_demos_reobserve(args: argparse.Namespace) -> int:
 def cmd_demos_relabel(args: argparse.Namespace) -> int:
     from dexcraft_pb.demos.dataset import relabel_subgoals
 
+    check_output_dir(args.path)
     changed = relabel_subgoals(args.path, args.rule)
     if args.json:
         print_json_last({"path": str(args.path), "changed_trajectories": changed, "subgoals": args.rule})
@@ -198,8 +208,10 @@ def cmd_demos_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_demos_augment(args: argparse.Namespace) -> int:
+    from dexcraft_pb.demos.collect import first_demo_bytes
     from dexcraft_pb.demos.mimicgen import MimicGenConfig, augment
 
+    check_output_dir(args.out, first_demo_bytes(args.task, like=args.sources))
     try:
         summary = augment(args.task, args.sources, args.num, args.out, seed=args.seed,
                           config=MimicGenConfig(interpolation_steps=args.interpolation_steps),
@@ -216,8 +228,10 @@ def cmd_demos_augment(args: argparse.Namespace) -> int:
 
 
 def cmd_demos_teleop(args: argparse.Namespace) -> int:
+    from dexcraft_pb.demos.collect import first_demo_bytes
     from dexcraft_pb.demos.teleop import run_teleop
 
+    check_output_dir(args.out, first_demo_bytes(args.task, "pointcloud"))
     summary = run_teleop(args.task, args.out, seed=args.seed)
     print(f"saved {summary['saved']} episodes; {summary['num_trajectories']} in {summary['out']}")
     return 0
