@@ -19,8 +19,8 @@ from dexcraft_pb.io import (
     OutputError,
     check_output_dir,
     check_output_file,
-    fill_file,
     write_atomic,
+    write_new_file,
 )
 
 # A process that takes the folder lock of argv[1], says so on stdout, then holds it until stdin closes or it is
@@ -76,11 +76,12 @@ def test_write_atomic_failure_leaves_the_old_file_and_no_temporary(tmp_path, mon
     assert path.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["a.json"]
 
 
-def test_fill_file_writes_the_bytes_into_an_existing_file(tmp_path):
+def test_write_new_file_writes_the_bytes_and_never_overwrites(tmp_path):
     path = tmp_path / "f.memmap"
-    path.write_bytes(b"\0" * 8)
-    fill_file(path, memoryview(bytes(range(8))))
+    write_new_file(path, memoryview(bytes(range(8))))
     assert path.read_bytes() == bytes(range(8))
+    with pytest.raises(FileExistsError):
+        write_new_file(path, b"x")
 
 
 def test_check_output_dir_accepts_a_new_nested_folder_and_creates_nothing(tmp_path):

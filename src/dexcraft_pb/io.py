@@ -81,14 +81,14 @@ def write_atomic(path: str | os.PathLike[str], text: str) -> Path:
     return path
 
 
-def fill_file(path: str | os.PathLike[str], data: bytes | memoryview) -> None:
-    """Write ``data`` into the existing file ``path`` from its start with ordinary writes.
+def write_new_file(path: str | os.PathLike[str], data: bytes | memoryview) -> None:
+    """Create ``path`` (which must not exist) holding ``data``, with ordinary writes; the mode follows the umask.
 
-    Used instead of writing through a memory map: on a full disk a write returns ENOSPC (an ``OSError``), where a
-    store into a mapped page of a sparse file kills the process with SIGBUS.
+    Arrays go to disk this way rather than through a memory map: on a full disk a write returns ENOSPC (an
+    ``OSError``), where a store into a mapped page that cannot be allocated kills the process with SIGBUS.
     """
     view = memoryview(data).cast("B")
-    fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
     try:
         while view:
             view = view[os.write(fd, view):]

@@ -10,6 +10,7 @@ resumes what it left (and typically has nothing left to do), so no seed is ever 
 from __future__ import annotations
 
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +49,16 @@ def record_episode(env: DexToolTask, policy: Policy, seed: int) -> tuple[Traject
     recorder = TrajectoryRecorder()
     outcome = run_episode(env, FunctionAgent(policy), seed, [recorder])
     return recorder.trajectory, outcome.info
+
+
+def progress_bar(enabled: bool, **options: Any) -> AbstractContextManager[Any]:
+    """A tqdm bar (None when not ``enabled``) that is closed however its block ends, so an error message after
+    it starts on a line of its own."""
+    if not enabled:
+        return nullcontext()
+    from tqdm import tqdm
+
+    return tqdm(**options)
 
 
 def first_seed(meta: dict[str, Any]) -> int | None:
@@ -100,12 +111,8 @@ def collect_expert_demos(task: str, num: int, out: str | Path, seed: int = 0, ob
         tried = set(attempted) | set(writer.seeds())
         next_seed = max(tried) + 1 if tried else seed
         max_attempts = max_attempts or 10 * num
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=num, initial=len(writer), desc=f"collect {task}", unit="demo")
-        with make(task, obs_mode=obs_mode) as env:
+        with (progress_bar(progress, total=num, initial=len(writer), desc=f"collect {task}", unit="demo") as bar,
+              make(task, obs_mode=obs_mode) as env):
             agent = ExpertAgent(expert_for(task)(env))
             while len(writer) < num and len(attempted) < max_attempts:
                 s = next_seed
@@ -118,8 +125,6 @@ def collect_expert_demos(task: str, num: int, out: str | Path, seed: int = 0, ob
                     if bar is not None:
                         bar.update(1)
                 writer.update_meta(attempted_seeds=attempted)
-        if bar is not None:
-            bar.close()
         return {"task": task, "num_trajectories": len(writer), "attempted": len(attempted),
                 "generation_success_rate": len(writer) / max(len(attempted), 1), "out": str(out)}
 
@@ -164,13 +169,9 @@ def reobserve_demos(source: str | Path, out: str | Path, obs_mode: str = "pointc
             if k not in ("format", "version", "num_trajectories", "num_steps", "seeds")}
     meta.update(obs_mode=obs_mode, reobserved_from=str(source))
     with DemoWriter(out, meta) as writer:
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(dataset), initial=len(writer), desc=f"reobserve {dataset.meta['task']}",
-                       unit="demo")
-        with make(dataset.meta["task"], obs_mode=obs_mode) as env:
+        with (progress_bar(progress, total=len(dataset), initial=len(writer),
+                           desc=f"reobserve {dataset.meta['task']}", unit="demo") as bar,
+              make(dataset.meta["task"], obs_mode=obs_mode) as env):
             for index in range(len(writer), len(dataset)):
                 td = dataset.trajectory(index)
                 seed = int(dataset.meta["seeds"][index])
@@ -183,7 +184,5 @@ def reobserve_demos(source: str | Path, out: str | Path, obs_mode: str = "pointc
                 writer.add(trajectory)
                 if bar is not None:
                     bar.update(1)
-        if bar is not None:
-            bar.close()
         return {"task": dataset.meta["task"], "num_trajectories": len(writer), "obs_mode": obs_mode,
                 "out": str(out)}

@@ -31,7 +31,7 @@ from tensordict import TensorDict
 
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.io import FolderLock, OutputError, fill_file, output_error, write_atomic
+from dexcraft_pb.io import FolderLock, OutputError, output_error, write_atomic, write_new_file
 from dexcraft_pb.keys import GOAL_HAND_KP, SIGNAL_KEYS
 
 FORMAT = "dexcraft-demos"
@@ -97,15 +97,22 @@ def _traj_name(index: int) -> str:
 
 
 def write_tensordict(td: TensorDict, folder: Path) -> None:
-    """``td.memmap(folder)``'s files, written with ordinary writes instead of through memory maps.
+    """``td.memmap(folder)``'s files, with every byte written by ordinary writes rather than through a memory map.
 
-    ``memmap_like`` lays the folder out (tensordict's ``meta.json`` and one sparse file per key) without touching
-    a mapped page, and :func:`~dexcraft_pb.io.fill_file` writes each key's bytes: the same bytes as ``memmap``,
-    but a full disk is an ``OSError`` (ENOSPC) instead of a SIGBUS that kills the process.
+    Each key's bytes go to ``KEY.memmap`` first (:func:`~dexcraft_pb.io.write_new_file`); ``memmap_like`` then
+    lays tensordict's ``meta.json`` out over the files that are already whole, mapping but not writing them. The
+    same bytes as ``memmap``, but a full disk is an ``OSError`` (ENOSPC) instead of a SIGBUS that kills the process.
     """
-    like = td.memmap_like(folder, num_threads=0)
+    folder.mkdir()
+    leaves = dict(td.items(include_nested=True, leaves_only=True))
+    for key, value in leaves.items():
+        if not isinstance(key, str):
+            raise ValueError(f"nested key {key!r}: a trajectory stores flat keys only")
+        write_new_file(folder / f"{key}.memmap", value.contiguous().view(torch.uint8).numpy())
+    like = td.memmap_like(folder, num_threads=0, existsok=True)
     for key, leaf in like.items(include_nested=True, leaves_only=True):
-        fill_file(leaf.filename, td.get(key).contiguous().view(torch.uint8).numpy())
+        if Path(leaf.filename) != folder / f"{key}.memmap":  # tensordict names its files otherwise: stop here
+            raise RuntimeError(f"tensordict maps {key!r} from {leaf.filename}, not {key}.memmap")
     del like
 
 

@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dexcraft_pb.demos.collect import TrajectoryRecorder, refuse_another_seed, replay_actions
+from dexcraft_pb.demos.collect import TrajectoryRecorder, progress_bar, refuse_another_seed, replay_actions
 from dexcraft_pb.demos.dataset import DemoDataset, DemoWriter, Trajectory
 from dexcraft_pb.episodes import Episode, EpisodeOutcome
 from dexcraft_pb.experts.base import tcp_delta
@@ -434,12 +434,9 @@ def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed:
         next_seed = max(tried) + 1 if tried else seed
         max_attempts = max_attempts or 20 * num
         planner = AttemptPlanner(attempt_mode if obs_mode != "state" else "record", len(writer), len(attempted))
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=num, initial=len(writer), desc=f"mimicgen {task}", unit="demo")
         with ExitStack() as stack:
+            bar = stack.enter_context(progress_bar(progress, total=num, initial=len(writer), desc=f"mimicgen {task}",
+                                                   unit="demo"))
             record_env = stack.enter_context(make(task, obs_mode=obs_mode))
             state_env = record_env if obs_mode == "state" else stack.enter_context(make(task, obs_mode="state"))
             while len(writer) < num and len(attempted) < max_attempts:
@@ -475,8 +472,6 @@ def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed:
                 cpu_total += time.process_time() - cpu_start
                 writer.update_meta(attempted_seeds=attempted, failure_reasons=failures,
                                    generation_cpu_s=round(cpu_total, 3), attempt_modes=modes)
-        if bar is not None:
-            bar.close()
         return {"task": task, "num_trajectories": len(writer), "attempted": len(attempted),
                 "generation_success_rate": len(writer) / max(len(attempted), 1), "failure_reasons": failures,
                 "generation_cpu_s": round(cpu_total, 1),
