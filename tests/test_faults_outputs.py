@@ -310,7 +310,9 @@ def test_collect_on_a_disk_that_fills_up_stops_with_one_line_and_a_readable_data
     deadline = time.monotonic() + 300
     while not (out / "traj_000000").exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
-    fill_disk(disk)  # the second trajectory (an episode of a few seconds later) finds the disk full
+    # The second trajectory (an episode of a few seconds later) finds 16 kB free: where its files were written
+    # through memory maps, the mapping of a sparse file got pages the disk did not have, and SIGBUS killed it.
+    fill_disk(disk, leave=16_384)
     _, stderr = proc.communicate(timeout=300)
     assert proc.returncode != -signal.SIGBUS and proc.returncode != 128 + signal.SIGBUS, "killed by SIGBUS"
     assert proc.returncode == 2, stderr[-2000:]

@@ -165,22 +165,21 @@ class FolderLock:
         self.path = self.root / LOCK_NAME
         self._fd: int | None = None
         self._owner = os.getpid()
-        announced = False
+        self._announced = False
         while self._fd is None:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
             except OSError as err:
                 raise output_error(self.root, err, "lock the folder") from None
             try:
-                if not self._lock(fd, wait, announced):
-                    announced = True
-                    continue
+                self._lock(fd, wait)
             except BaseException:
                 os.close(fd)
                 raise
 
-    def _lock(self, fd: int, wait: bool, announced: bool) -> bool:
-        """Lock ``fd``; True when it is the folder's current lock file (else it was removed meanwhile: retry)."""
+    def _lock(self, fd: int, wait: bool) -> None:
+        """Lock ``fd``, and keep it when it is still the folder's lock file (else it was removed meanwhile and
+        the caller opens the new one)."""
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -191,7 +190,8 @@ class FolderLock:
             if not wait:
                 raise OutputError(f"{self.root} is being written by another process ({who}); wait for it to "
                                   "finish, or write somewhere else") from None
-            if not announced:
+            if not self._announced:
+                self._announced = True
                 print(f"dexcraft: {self.root} is being written by another process ({who}); waiting for it "
                       "to finish", file=sys.stderr, flush=True)
             fcntl.flock(fd, fcntl.LOCK_EX)
@@ -202,11 +202,11 @@ class FolderLock:
         mine = os.fstat(fd)
         if current is None or (current.st_dev, current.st_ino) != (mine.st_dev, mine.st_ino):
             os.close(fd)  # the holder released and removed this file; lock the folder's new one
-            return False
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            return
+        with contextlib.suppress(OSError):  # the pid only informs a second writer; a full disk may refuse it
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._fd = fd
-        return True
 
     @property
     def held(self) -> bool:

@@ -32,7 +32,8 @@ from tensordict import TensorDict
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.io import FolderLock, OutputError, output_error, write_atomic, write_new_file
-from dexcraft_pb.keys import GOAL_HAND_KP, SIGNAL_KEYS
+from dexcraft_pb.keys import GOAL_HAND_KP, N_KEYPOINTS, SIGNAL_KEYS, observation_keys
+from dexcraft_pb.robots.joint_orders import LEAP_ACTION_DIM
 
 FORMAT = "dexcraft-demos"
 VERSION = 1
@@ -119,9 +120,6 @@ def write_tensordict(td: TensorDict, folder: Path) -> None:
 def trajectory_bytes(obs_mode: str, steps: int, state_scale: float = 1.0) -> int:
     """About how many bytes a stored trajectory of ``steps`` steps in ``obs_mode`` takes (the free-space check
     before a run); ``state_scale`` scales the per-step state (Shadow pretraining rows are 28/22 of LEAP's)."""
-    from dexcraft_pb.keys import N_KEYPOINTS, observation_keys
-    from dexcraft_pb.robots.joint_orders import LEAP_ACTION_DIM
-
     specs = observation_keys(obs_mode)
     per_step = sum(int(np.prod(spec.shape)) * (STORED_DTYPES[name].itemsize if name in STORED_DTYPES
                                                else spec.dtype.itemsize) for name, spec in specs.items())
@@ -210,6 +208,9 @@ class DemoWriter:
         except OSError as err:
             shutil.rmtree(tmp, ignore_errors=True)
             raise self._lost(index, err) from None
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
         try:
             self._write_meta()
         except OSError as err:  # meta.json must match the folders: take the trajectory out again
