@@ -166,17 +166,17 @@ def test_two_collections_into_one_folder_keep_exactly_num_and_no_seed_twice(tmp_
     assert len(waited) == 1 and "is being written by another process (pid" in waited[0]
 
 
-def _holder(folder: Path, seconds: float) -> int:
-    """Another process holds ``folder``'s writer lock for ``seconds``; returns its pid."""
+def _holder(folder: Path, seconds: float) -> subprocess.Popen:
+    """Another process that holds ``folder``'s writer lock for ``seconds``."""
     code = ("import sys, time\nfrom dexcraft_pb.io import FolderLock\nlock = FolderLock(sys.argv[1], wait=False)\n"
             "print('locked', flush=True)\ntime.sleep(float(sys.argv[2]))\n")
     proc = subprocess.Popen([sys.executable, "-c", code, str(folder), str(seconds)], stdout=subprocess.PIPE,
                             text=True)
     assert proc.stdout.readline().strip() == "locked"
-    return proc.pid
+    return proc
 
 
-def _toy_training(tmp_path: Path):
+def _toy_training():
     import torch
 
     from learning.optim import TrainConfig
@@ -193,7 +193,7 @@ def _toy_training(tmp_path: Path):
     return Toy(), (lambda: torch.ones(3)), config
 
 
-def _write_into(writer: str, folder: Path, tmp_path: Path):
+def _write_into(writer: str, folder: Path):
     """A call that writes into ``folder`` the way ``writer`` does (its modules imported now, not in the call)."""
     from dexcraft_pb.demos.dataset import relabel_subgoals
     from dexcraft_pb.pretrain.storage import PretrainStore
@@ -211,7 +211,7 @@ def _write_into(writer: str, folder: Path, tmp_path: Path):
     if writer == "pretrain_store":
         return lambda: PretrainStore(folder, {"source": "synth", "shard_size": 4, "store_pointcloud": False}, 1).close()
     if writer == "train":
-        model, batches, config = _toy_training(tmp_path)
+        model, batches, config = _toy_training()
         return lambda: train(model, batches, config, folder, progress=False)
     return lambda: evaluate("pliers", ZeroPolicy, 1, out_dir=folder, n_videos=0, max_episode_steps=2)
 
@@ -219,13 +219,14 @@ def _write_into(writer: str, folder: Path, tmp_path: Path):
 @pytest.mark.parametrize("writer", ["demo_writer", "relabel", "pretrain_store", "train", "eval"])
 def test_every_dataset_writer_waits_for_the_folders_other_writer(tmp_path, capfd, writer):
     folder = tmp_path / "out"
-    run = _write_into(writer, folder, tmp_path)
+    run = _write_into(writer, folder)
     folder.mkdir(exist_ok=True)
-    pid = _holder(folder, 1.5)
+    holder = _holder(folder, 1.5)
     started = time.monotonic()
     run()
     assert time.monotonic() - started > 1.0  # it waited for the holder
-    assert f"is being written by another process (pid {pid}); waiting" in capfd.readouterr().err
+    assert holder.wait(timeout=30) == 0
+    assert f"is being written by another process (pid {holder.pid}); waiting" in capfd.readouterr().err
     assert not (folder / LOCK_FILE).exists()
 
 
