@@ -31,8 +31,9 @@ from tensordict import TensorDict
 
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
-from dexcraft_pb.io import write_atomic
-from dexcraft_pb.keys import GOAL_HAND_KP, SIGNAL_KEYS
+from dexcraft_pb.io import FolderLock, OutputError, output_error, write_atomic, write_new_file
+from dexcraft_pb.keys import GOAL_HAND_KP, N_KEYPOINTS, SIGNAL_KEYS, observation_keys
+from dexcraft_pb.robots.joint_orders import LEAP_ACTION_DIM
 
 FORMAT = "dexcraft-demos"
 VERSION = 1
@@ -96,29 +97,88 @@ def _traj_name(index: int) -> str:
     return f"{TRAJ_PREFIX}{index:06d}"
 
 
+def write_tensordict(td: TensorDict, folder: Path) -> None:
+    """``td.memmap(folder)``'s files, with every byte written by ordinary writes rather than through a memory map.
+
+    Each key's bytes go to ``KEY.memmap`` first (:func:`~dexcraft_pb.io.write_new_file`); ``memmap_like`` then
+    lays tensordict's ``meta.json`` out over the files that are already whole, mapping but not writing them. The
+    same bytes as ``memmap``, but a full disk is an ``OSError`` (ENOSPC) instead of a SIGBUS that kills the process.
+    """
+    folder.mkdir()
+    leaves = dict(td.items(include_nested=True, leaves_only=True))
+    for key, value in leaves.items():
+        if not isinstance(key, str):
+            raise ValueError(f"nested key {key!r}: a trajectory stores flat keys only")
+        write_new_file(folder / f"{key}.memmap", value.contiguous().view(torch.uint8).numpy())
+    like = td.memmap_like(folder, num_threads=0, existsok=True)
+    for key, leaf in like.items(include_nested=True, leaves_only=True):
+        if Path(leaf.filename) != folder / f"{key}.memmap":  # tensordict names its files otherwise: stop here
+            raise RuntimeError(f"tensordict maps {key!r} from {leaf.filename}, not {key}.memmap")
+    del like
+
+
+def trajectory_bytes(obs_mode: str, steps: int, state_scale: float = 1.0) -> int:
+    """About how many bytes a stored trajectory of ``steps`` steps in ``obs_mode`` takes (the free-space check
+    before a run); ``state_scale`` scales the per-step state (Shadow pretraining rows are 28/22 of LEAP's)."""
+    specs = observation_keys(obs_mode)
+    per_step = sum(int(np.prod(spec.shape)) * (STORED_DTYPES[name].itemsize if name in STORED_DTYPES
+                                               else spec.dtype.itemsize) for name, spec in specs.items())
+    # action, tool and goal poses, joint position, goal_hand_kp (float32); stage, episode, step (int64); flags
+    per_step += 4 * (LEAP_ACTION_DIM + 7 + 7 + 1 + 3 * N_KEYPOINTS) + 8 * 3 + len(SIGNAL_KEYS) + 1
+    files = len(specs) + len(STEP_KEYS) + len(SIGNAL_KEYS) + 2  # + meta.json and traj_info.json
+    return int(steps * per_step * state_scale) + files * 4096  # a file takes at least one 4 kB block
+
+
 class DemoWriter:
     """Appends complete trajectories to a dataset folder; reopening the folder resumes it.
+
+    The writer holds the folder's :class:`~dexcraft_pb.io.FolderLock` from construction until :meth:`close`
+    (or the end of a ``with`` block, or its garbage collection): a second writer of the same folder waits for
+    it, then resumes what it left, so no index is ever written twice. A trajectory that cannot be written (a
+    full or read-only disk) is removed again and raises :class:`~dexcraft_pb.io.OutputError`; the folder then
+    still holds its earlier trajectories and a ``meta.json`` that matches them.
 
     Args:
         root: the dataset folder (created if missing).
         meta: task, hand, source, obs_mode and anything else to record; must match an existing folder's.
+        wait: wait for another writer of the folder (False: raise ``OutputError`` at once).
     """
 
-    def __init__(self, root: str | os.PathLike[str], meta: dict[str, Any]) -> None:
+    def __init__(self, root: str | os.PathLike[str], meta: dict[str, Any], wait: bool = True) -> None:
         self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
-        for stale in self.root.glob(f"{TMP_PREFIX}*"):
-            shutil.rmtree(stale, ignore_errors=True)  # a trajectory a killed writer never finished
-        meta_path = self.root / "meta.json"
-        if meta_path.exists():
-            existing = read_meta(self.root)
-            for key in ("task", "hand", "source", "obs_mode"):
-                if key in meta and existing.get(key) != meta[key]:
-                    raise DatasetError(f"{self.root}: holds {key}={existing.get(key)!r}, not {meta[key]!r}")
-            self.meta = {**existing, **meta}
-        else:
-            self.meta = {"format": FORMAT, "version": VERSION, "subgoals": DEFAULT_SUBGOAL_RULE, **meta}
-        self._write_meta()
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise output_error(self.root, err, "create the dataset folder") from None
+        self._merged_meta(meta)  # a folder of another task fails at once, not after waiting for its writer
+        self._lock = FolderLock(self.root, wait=wait)
+        try:
+            for stale in self.root.glob(f"{TMP_PREFIX}*"):
+                shutil.rmtree(stale, ignore_errors=True)  # a trajectory a killed writer never finished
+            self.meta = self._merged_meta(meta)  # again under the lock: the last writer may have changed it
+            self._write_meta()
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _merged_meta(self, meta: dict[str, Any]) -> dict[str, Any]:
+        if not (self.root / "meta.json").exists():
+            return {"format": FORMAT, "version": VERSION, "subgoals": DEFAULT_SUBGOAL_RULE, **meta}
+        existing = read_meta(self.root)
+        for key in ("task", "hand", "source", "obs_mode"):
+            if key in meta and existing.get(key) != meta[key]:
+                raise DatasetError(f"{self.root}: holds {key}={existing.get(key)!r}, not {meta[key]!r}")
+        return {**existing, **meta}
+
+    def close(self) -> None:
+        """Release the folder to other writers (the writer cannot add after this)."""
+        self._lock.release()
+
+    def __enter__(self) -> DemoWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def trajectory_names(self) -> list[str]:
         return sorted(p.name for p in self.root.glob(f"{TRAJ_PREFIX}*") if p.is_dir())
@@ -131,6 +191,8 @@ class DemoWriter:
 
     def add(self, trajectory: Trajectory, extra: dict[str, Any] | None = None) -> Path:
         """Write one complete trajectory (atomically) and update ``meta.json``."""
+        if not self._lock.held:
+            raise DatasetError(f"{self.root}: the writer was closed")
         index = len(self)
         final = self.root / _traj_name(index)
         tmp = self.root / f"{TMP_PREFIX}{index:06d}-{os.getpid()}"
@@ -138,13 +200,28 @@ class DemoWriter:
         rule = subgoal_rule(self.meta)
         if rule != DEFAULT_SUBGOAL_RULE:  # the set was relabelled: new trajectories follow its rule
             td[GOAL_HAND_KP] = torch.as_tensor(rule_labels(td, rule))
-        td.memmap(tmp, num_threads=0)
-        (tmp / "traj_info.json").write_text(json.dumps({"seed": trajectory.seed, "length": len(trajectory),
-                                                         **(extra or {})}))
-        os.replace(tmp, final)
-        self.meta.setdefault("seeds", []).append(int(trajectory.seed))
-        self._write_meta()
+        try:
+            write_tensordict(td, tmp)
+            (tmp / "traj_info.json").write_text(json.dumps({"seed": trajectory.seed, "length": len(trajectory),
+                                                             **(extra or {})}))
+            os.replace(tmp, final)
+        except OSError as err:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise self._lost(index, err) from None
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        try:
+            self._write_meta()
+        except OSError as err:  # meta.json must match the folders: take the trajectory out again
+            os.replace(final, tmp)
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise self._lost(index, err) from None
         return final
+
+    def _lost(self, index: int, err: OSError) -> OutputError:
+        return OutputError(f"{self.root}: cannot write trajectory {index} ({err.strerror or err}); the dataset "
+                           f"keeps its {index} complete trajectories, rerun to resume")
 
     def _write_meta(self) -> None:
         names = self.trajectory_names()
@@ -261,24 +338,34 @@ def relabel_subgoals(root: str | os.PathLike[str], rule: str = DEFAULT_SUBGOAL_R
     hand keypoints, stages and tool and goal poses, in place; returns how many trajectories changed.
 
     Each label file is rewritten under a temporary name and renamed over the old one, so a killed run leaves
-    every trajectory with either its old or its new labels, and rerunning it finishes the job.
+    every trajectory with either its old or its new labels, and rerunning it finishes the job. The folder's
+    writer lock is held throughout (another writer of the folder is waited for); a label file that cannot be
+    written (a full disk) is removed again and raises :class:`~dexcraft_pb.io.OutputError`.
     """
     if rule not in SUBGOAL_RULES:
         raise DatasetError(f"unknown sub-goal rule {rule!r}; rules: {', '.join(SUBGOAL_RULES)}")
-    dataset = DemoDataset(root)
-    changed = 0
-    for index, name in enumerate(dataset.names):
-        td = dataset.trajectory(index)
-        labels = rule_labels(td, rule)
-        old = td["goal_hand_kp"].numpy()
-        if labels.shape != old.shape:
-            raise DatasetError(f"{dataset.root / name}: goal_hand_kp is {old.shape}, the labels are {labels.shape}")
-        if np.array_equal(labels, old):
-            continue
-        path = dataset.root / name / f"{GOAL_HAND_KP}.memmap"
-        tmp = path.with_name(f"{TMP_PREFIX}{path.name}")
-        tmp.write_bytes(np.ascontiguousarray(labels).tobytes())
-        os.replace(tmp, path)
-        changed += 1
-    write_atomic(dataset.root / "meta.json", json.dumps({**dataset.meta, "subgoals": rule}, indent=2) + "\n")
+    DemoDataset(root)  # a missing or foreign folder fails before anything is locked or written
+    with FolderLock(root):
+        dataset = DemoDataset(root)  # again under the lock: another writer may have added to it
+        changed = 0
+        for index, name in enumerate(dataset.names):
+            td = dataset.trajectory(index)
+            labels = rule_labels(td, rule)
+            old = td["goal_hand_kp"].numpy()
+            if labels.shape != old.shape:
+                raise DatasetError(f"{dataset.root / name}: goal_hand_kp is {old.shape}, the labels are "
+                                   f"{labels.shape}")
+            if np.array_equal(labels, old):
+                continue
+            path = dataset.root / name / f"{GOAL_HAND_KP}.memmap"
+            tmp = path.with_name(f"{TMP_PREFIX}{path.name}")
+            try:
+                tmp.write_bytes(np.ascontiguousarray(labels).tobytes())
+                os.replace(tmp, path)
+            except OSError as err:
+                tmp.unlink(missing_ok=True)
+                raise OutputError(f"{dataset.root}: cannot write the labels of trajectory {index} "
+                                  f"({err.strerror or err}); rerun to finish the relabelling") from None
+            changed += 1
+        write_atomic(dataset.root / "meta.json", json.dumps({**dataset.meta, "subgoals": rule}, indent=2) + "\n")
     return changed
