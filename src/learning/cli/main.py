@@ -15,11 +15,9 @@ from typing import NoReturn
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES
 from dexcraft_pb.errors import DexcraftError
 from learning.cli import learn, sim
+from learning.cli.argtypes import TASK_NAMES, count, non_negative, positive, scene_points, seed, share, task_name
 from learning.cli.quickstart import cmd_quickstart
 from learning.policies.registry import DEFAULT_METHOD, method_names
-
-# The six DexCraft tasks (paper order); kept here so parsing does not import the simulator.
-TASK_NAMES = ("spray_bottle", "lighter", "dispenser", "pliers", "stapler", "pen")
 
 
 class CliError(DexcraftError):
@@ -31,42 +29,6 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         raise CliError(f"{self.prog}: {message}")
-
-
-def _task_name(value: str) -> str:
-    if value not in TASK_NAMES:
-        raise argparse.ArgumentTypeError(f"unknown task {value!r}; tasks: {', '.join(TASK_NAMES)}")
-    return value
-
-
-def _positive(value: str) -> int:
-    number = int(value)
-    if number < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return number
-
-
-def _non_negative(value: str) -> float:
-    number = float(value)
-    if not number >= 0:  # also rejects NaN
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {value}")
-    return number
-
-
-def _scene_points(value: str) -> int:
-    from dexcraft_pb.keys import N_POINTS
-
-    number = int(value)
-    if not 0 <= number <= N_POINTS:
-        raise argparse.ArgumentTypeError(f"must be 0 (the whole cloud) to {N_POINTS}, got {value}")
-    return number
-
-
-def _share(value: str) -> float:
-    number = float(value)
-    if not 0 <= number <= 1:  # also rejects NaN
-        raise argparse.ArgumentTypeError(f"must be a number from 0 to 1, got {value}")
-    return number
 
 
 def _json_flag(parser: argparse.ArgumentParser) -> None:
@@ -81,9 +43,9 @@ def build_parser() -> Parser:
                            description="The whole pipeline for one task on embedded defaults: robots, 5 expert "
                                        "demos, MimicGen, laptop training of both levels, evaluation, report.md. "
                                        "Rerunning continues an interrupted quickstart.")
-    quick.add_argument("--task", type=_task_name, default="spray_bottle", help="one of: " + ", ".join(TASK_NAMES))
+    quick.add_argument("--task", type=task_name, default="spray_bottle", help="one of: " + ", ".join(TASK_NAMES))
     quick.add_argument("--out", default="dexcraft_quickstart", help="output folder (default: %(default)s)")
-    quick.add_argument("--episodes", type=_positive, default=10, help="evaluation episodes (default: %(default)s)")
+    quick.add_argument("--episodes", type=positive, default=10, help="evaluation episodes (default: %(default)s)")
     quick.add_argument("--fast", action="store_true", help="a tiny smoke-test budget (about a minute)")
     quick.set_defaults(func=cmd_quickstart)
 
@@ -93,38 +55,38 @@ def build_parser() -> Parser:
     expert = sub.add_parser("expert", help="run a task's scripted expert over seeded episodes",
                             description="Run the scripted expert on seeds S..S+N-1 and report success and "
                                         "stage rates (grasp, align, trigger).")
-    expert.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
-    expert.add_argument("--episodes", type=_positive, default=20, help="episodes (default: %(default)s)")
-    expert.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
+    expert.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    expert.add_argument("--episodes", type=positive, default=20, help="episodes (default: %(default)s)")
+    expert.add_argument("--seed", type=seed, default=0, help="first seed (default: %(default)s)")
     expert.add_argument("--out", help="folder for expert_<task>.json with every episode")
     expert.add_argument("--video", help="write a GIF of the first episode to this path")
     _json_flag(expert)
     expert.set_defaults(func=sim.cmd_expert)
 
     view = sub.add_parser("view", help="open a task in the PyBullet GUI (needs a display)")
-    view.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
-    view.add_argument("--seed", type=int, default=0)
+    view.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    view.add_argument("--seed", type=seed, default=0)
     view.set_defaults(func=sim.cmd_view)
 
     demos = sub.add_parser("demos", help="demonstration datasets").add_subparsers(
         dest="demos_command", required=True, metavar="DEMOS_COMMAND", parser_class=Parser)
     collect = demos.add_parser("collect", help="collect successful demos into a dataset folder (resumable)")
-    collect.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
-    collect.add_argument("--num", type=_positive, required=True, help="successful trajectories to keep")
+    collect.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    collect.add_argument("--num", type=positive, required=True, help="successful trajectories to keep")
     collect.add_argument("--source", choices=("expert", "teleop"), default="expert", help="who acts")
     collect.add_argument("--out", required=True, help="dataset folder (reopened folders resume)")
-    collect.add_argument("--seed", type=int, default=0, help="first episode seed (default: %(default)s)")
+    collect.add_argument("--seed", type=seed, default=0, help="first episode seed (default: %(default)s)")
     collect.add_argument("--obs", choices=("state", "pointcloud", "all"), default="pointcloud",
                          help="observation mode stored (default: %(default)s)")
     _json_flag(collect)
     collect.set_defaults(func=sim.cmd_demos_collect)
     augment = demos.add_parser("augment", help="MimicGen: generate demos from source demos (resumable)")
-    augment.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    augment.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     augment.add_argument("--sources", required=True, help="source dataset folder")
-    augment.add_argument("--num", type=_positive, required=True, help="successful demos to generate")
+    augment.add_argument("--num", type=positive, required=True, help="successful demos to generate")
     augment.add_argument("--out", required=True, help="output dataset folder (reopened folders resume)")
-    augment.add_argument("--seed", type=int, default=10_000, help="first episode seed (default: %(default)s)")
-    augment.add_argument("--interpolation-steps", type=_positive, default=50,
+    augment.add_argument("--seed", type=seed, default=10_000, help="first episode seed (default: %(default)s)")
+    augment.add_argument("--interpolation-steps", type=positive, default=50,
                          help="steps between subtask segments (default: %(default)s, appendix A.3)")
     _json_flag(augment)
     augment.set_defaults(func=sim.cmd_demos_augment)
@@ -134,9 +96,9 @@ def build_parser() -> Parser:
                               formatter_class=argparse.RawDescriptionHelpFormatter,
                               description="Drive the robot with the keyboard; recorded episodes replay from "
                                           "their seed.", epilog="key map:\n" + KEYMAP_TEXT)
-    teleop.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    teleop.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     teleop.add_argument("--out", required=True, help="dataset folder")
-    teleop.add_argument("--seed", type=int, default=0, help="first episode seed (default: %(default)s)")
+    teleop.add_argument("--seed", type=seed, default=0, help="first episode seed (default: %(default)s)")
     teleop.set_defaults(func=sim.cmd_demos_teleop)
     reobserve = demos.add_parser("reobserve", help="re-record a dataset's observations by replaying its actions",
                                  description="Replay every trajectory's actions from its seed and store what the "
@@ -169,30 +131,30 @@ def build_parser() -> Parser:
     train.add_argument("level", choices=("high", "low"), help="high: dense-GMM sub-goals; low: goal diffusion")
     train.add_argument("--method", choices=method_names(), default=DEFAULT_METHOD,
                        help="the method whose level to train (default: %(default)s)")
-    train.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    train.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     train.add_argument("--demos", required=True, help="demo dataset folder")
     train.add_argument("--config", choices=("laptop", "paper"), default="laptop",
                        help="laptop: sized for 2 CPU cores; paper: the paper's hyperparameters")
     train.add_argument("--out", required=True, help="run folder (e.g. runs/pen/low)")
-    train.add_argument("--steps", type=_positive,
+    train.add_argument("--steps", type=positive,
                        help="optimizer steps (default: the --config preset's; laptop 18000 low / 16000 high)")
-    train.add_argument("--batch-size", type=_positive,
+    train.add_argument("--batch-size", type=positive,
                        help="samples per step (default: the --config preset's; laptop 64 low / 16 high)")
-    train.add_argument("--goal-noise", type=_non_negative, metavar="M",
+    train.add_argument("--goal-noise", type=non_negative, metavar="M",
                        help="low level: std of a random shift of the training sub-goal, m (default: 0)")
-    train.add_argument("--goal-rotation-noise", type=_non_negative, metavar="DEG",
+    train.add_argument("--goal-rotation-noise", type=non_negative, metavar="DEG",
                        help="low level: std of a random rotation of the training sub-goal, deg (default: 0)")
     train.add_argument("--goal-noise-stage", type=int, choices=(0, 1, 2),
                        help="low level: perturb only sub-goals of this stage and later (0 grasp, 1 align, "
                             "2 trigger; default: 0)")
-    train.add_argument("--scene-points", type=_scene_points, metavar="N",
+    train.add_argument("--scene-points", type=scene_points, metavar="N",
                        help="scene points the policy sees per observation, a random subset of the cloud; 0: all "
                             "of it (default: the config's, laptop 512 high / 256 low, paper all)")
-    train.add_argument("--object-share", type=_share, metavar="F",
+    train.add_argument("--object-share", type=share, metavar="F",
                        help="share of those scene points reserved for object points, so a small tool is not "
                             "lost among hand points (default: 0, a uniform subset)")
-    train.add_argument("--seed", type=int, default=0, help="seed of weights, batches and noise (default: %(default)s)")
-    train.add_argument("--threads", type=_positive, default=2, help="torch threads (default: %(default)s)")
+    train.add_argument("--seed", type=seed, default=0, help="seed of weights, batches and noise (default: %(default)s)")
+    train.add_argument("--threads", type=positive, default=2, help="torch threads (default: %(default)s)")
     _json_flag(train)
     train.set_defaults(func=learn.cmd_train)
 
@@ -200,10 +162,10 @@ def build_parser() -> Parser:
     evaluate.add_argument("--method", choices=method_names(), default=DEFAULT_METHOD,
                           help="the method the run was trained as (default: %(default)s)")
     evaluate.add_argument("--run", required=True, help="run folder holding the method's levels (high/ and low/)")
-    evaluate.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
-    evaluate.add_argument("--episodes", type=_positive, default=100, help="episodes (default: %(default)s)")
-    evaluate.add_argument("--workers", type=_positive, default=1, help="worker processes (default: %(default)s)")
-    evaluate.add_argument("--seed", type=int, default=100_000, help="first seed, disjoint from demo seeds")
+    evaluate.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    evaluate.add_argument("--episodes", type=positive, default=100, help="episodes (default: %(default)s)")
+    evaluate.add_argument("--workers", type=positive, default=1, help="worker processes (default: %(default)s)")
+    evaluate.add_argument("--seed", type=seed, default=100_000, help="first seed, disjoint from demo seeds")
     evaluate.add_argument("--subgoal-filter", choices=("kalman",), help="smooth sub-goals over time")
     evaluate.add_argument("--subgoal", choices=("sample", "mode"), default="sample",
                           help="sub-goal from a sampled GMM anchor (the paper) or the most likely one "
@@ -211,12 +173,12 @@ def build_parser() -> Parser:
     evaluate.add_argument("--oracle", metavar="DEMOS",
                           help="demo folder: the oracle method, its ground-truth sub-goals (same seeds) instead "
                                "of the high level")
-    evaluate.add_argument("--execute-steps", type=_positive, metavar="K",
+    evaluate.add_argument("--execute-steps", type=positive, metavar="K",
                           help="actions executed per chunk before the next sub-goal and chunk, 1..n_action "
                                "(default: the low level's n_action, 4)")
-    evaluate.add_argument("--videos", type=int, default=2, help="GIFs of the first episodes (default: 2)")
+    evaluate.add_argument("--videos", type=count, default=2, help="GIFs of the first episodes (default: 2)")
     evaluate.add_argument("--out", help="output folder (default: RUN/eval_TASK, RUN/eval_TASK_oracle with --oracle)")
-    evaluate.add_argument("--max-steps", type=_positive, help="episode length (default: the task's)")
+    evaluate.add_argument("--max-steps", type=positive, help="episode length (default: the task's)")
     _json_flag(evaluate)
     evaluate.set_defaults(func=learn.cmd_eval)
 
@@ -227,13 +189,13 @@ def build_parser() -> Parser:
                     "centroid) per task stage. On demos the policy never saw (e.g. expert demos from the "
                     "evaluation seeds) this is its validation error.")
     subgoals.add_argument("--run", required=True, help="run folder holding high/")
-    subgoals.add_argument("--task", type=_task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
+    subgoals.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     subgoals.add_argument("--demos", required=True, help="demo dataset folder (LEAP, point clouds)")
-    subgoals.add_argument("--stride", type=_positive, default=10, help="every STRIDE-th frame (default: %(default)s)")
+    subgoals.add_argument("--stride", type=positive, default=10, help="every STRIDE-th frame (default: %(default)s)")
     subgoals.add_argument("--subgoal", choices=("sample", "mode"), default="sample",
                           help="a sampled GMM anchor (the paper) or the most likely one (default: %(default)s)")
-    subgoals.add_argument("--seed", type=int, default=0, help="seed of the sampling (default: %(default)s)")
-    subgoals.add_argument("--threads", type=_positive, default=1, help="torch threads (default: %(default)s)")
+    subgoals.add_argument("--seed", type=seed, default=0, help="seed of the sampling (default: %(default)s)")
+    subgoals.add_argument("--threads", type=positive, default=1, help="torch threads (default: %(default)s)")
     _json_flag(subgoals)
     subgoals.set_defaults(func=learn.cmd_eval_subgoals)
 
@@ -246,38 +208,54 @@ def build_parser() -> Parser:
     bench = sub.add_parser("bench", help="benchmarks (figures, never CI assertions)").add_subparsers(
         dest="bench_command", required=True, metavar="BENCH", parser_class=Parser)
     robot = bench.add_parser("robot", help="keypoint FK and PyBullet steps/s of the xArm6 + LEAP")
-    robot.add_argument("--batch", type=_positive, default=1000, help="FK batch size (default: %(default)s)")
-    robot.add_argument("--repeats", type=_positive, default=20, help="timed FK repeats (default %(default)s)")
-    robot.add_argument("--steps", type=_positive, default=100, help="control steps per run (default %(default)s)")
+    robot.add_argument("--batch", type=positive, default=1000, help="FK batch size (default: %(default)s)")
+    robot.add_argument("--repeats", type=positive, default=20, help="timed FK repeats (default %(default)s)")
+    robot.add_argument("--steps", type=positive, default=100, help="control steps per run (default %(default)s)")
     _json_flag(robot)
     robot.set_defaults(func=sim.cmd_bench_robot)
     env = bench.add_parser("env", help="control steps/s of a task on one core")
-    env.add_argument("--task", type=_task_name, default="spray_bottle", help="one of: " + ", ".join(TASK_NAMES))
+    env.add_argument("--task", type=task_name, default="spray_bottle", help="one of: " + ", ".join(TASK_NAMES))
     env.add_argument("--obs", choices=("state", "pointcloud", "rgb", "all"), default="state",
                      help="observation mode (default: %(default)s)")
-    env.add_argument("--steps", type=_positive, default=200, help="steps per repeat (default %(default)s)")
-    env.add_argument("--repeats", type=_positive, default=3, help="repeats, median taken (default %(default)s)")
+    env.add_argument("--steps", type=positive, default=200, help="steps per repeat (default %(default)s)")
+    env.add_argument("--repeats", type=positive, default=3, help="repeats, median taken (default %(default)s)")
     _json_flag(env)
     env.set_defaults(func=sim.cmd_bench_env)
     policy = bench.add_parser("policy", help="ms per high-level call, low-level call and action chunk (one core)")
     policy.add_argument("--config", choices=("laptop", "paper"), default="laptop")
-    policy.add_argument("--repeats", type=_positive, default=10)
+    policy.add_argument("--repeats", type=positive, default=10)
     _json_flag(policy)
     policy.set_defaults(func=learn.cmd_bench_policy)
     train_b = bench.add_parser("train", help="training samples per second of both levels")
     train_b.add_argument("--config", choices=("laptop", "paper"), default="laptop")
-    train_b.add_argument("--batch-size", type=_positive,
+    train_b.add_argument("--batch-size", type=positive,
                          help="low-level batch (default: the preset's, as in training; laptop 64)")
-    train_b.add_argument("--high-batch-size", type=_positive,
+    train_b.add_argument("--high-batch-size", type=positive,
                          help="high-level batch (default: the preset's, as in training; laptop 16)")
-    train_b.add_argument("--threads", type=_positive, default=1)
+    train_b.add_argument("--threads", type=positive, default=1)
     _json_flag(train_b)
     train_b.set_defaults(func=learn.cmd_bench_train)
 
     from learning.cli.pretrain import add_pretrain_data_parser  # pretrain-data generate|stats|inspect
 
-    add_pretrain_data_parser(sub, _positive, _json_flag, Parser)
+    add_pretrain_data_parser(sub, positive, _json_flag, Parser)
     return parser
+
+
+def close_progress_bars() -> None:
+    """Close every tqdm bar still open (an error raised mid-run), so the next stderr line starts on its own line.
+
+    A closed bar keeps its last state on screen and ends its line; tqdm is only looked at if a command loaded it.
+    """
+    tqdm_module = sys.modules.get("tqdm")
+    if tqdm_module is None:
+        return
+    for bar in list(getattr(tqdm_module.tqdm, "_instances", ())):
+        bar.close()
+
+
+def _one_line(message: object) -> str:
+    return " ".join(str(message).splitlines())
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -288,9 +266,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         func: Callable[[argparse.Namespace], int] = args.func
         return func(args)
     except DexcraftError as err:
-        print(f"dexcraft: error: {err}", file=sys.stderr)
+        close_progress_bars()
+        print(f"dexcraft: error: {_one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        close_progress_bars()
         print("dexcraft: interrupted", file=sys.stderr)
         return 130
 
