@@ -16,3 +16,7 @@ def urdf_dir() -> Path:
     if here.is_dir():
         return here
     return PACKAGE_ROOT / "_urdf"
+
+
+# Last, as it imports the package: loads PyBullet without its build banner on stderr (see dexcraft_pb.sim).
+import dexcraft_pb.sim  # noqa: E402, F401
