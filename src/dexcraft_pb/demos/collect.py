@@ -119,7 +119,7 @@ def reobserve_demos(source: str | Path, out: str | Path, obs_mode: str = "pointc
     recorded). Use it to render clouds of demos collected in ``state`` mode, or to refresh them after the
     observation changed. ``out`` resumes where a killed run stopped.
     """
-    dataset = DemoDataset(source)
+    dataset = DemoDataset(source).validate()  # a bad trajectory refuses the input before `out` exists
     meta = {k: v for k, v in dataset.meta.items()
             if k not in ("format", "version", "num_trajectories", "num_steps", "seeds")}
     meta.update(obs_mode=obs_mode, reobserved_from=str(source))

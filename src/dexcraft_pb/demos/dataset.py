@@ -32,7 +32,9 @@ from tensordict import TensorDict
 from dexcraft_pb.demos.subgoals import DEFAULT_SUBGOAL_RULE, SUBGOAL_RULES, subgoal_labels
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.io import write_atomic
-from dexcraft_pb.keys import GOAL_HAND_KP, SIGNAL_KEYS
+from dexcraft_pb.keys import ACTION, GOAL_HAND_KP, N_STAGES, OBS_MODES, SIGNAL_KEYS, STAGE, observation_keys
+from dexcraft_pb.robots.controllers import real_array
+from dexcraft_pb.robots.joint_orders import LEAP_ACTION_DIM, SHADOW_ACTION_DIM
 
 FORMAT = "dexcraft-demos"
 VERSION = 1
@@ -43,6 +45,9 @@ TMP_PREFIX = ".tmp-"
 STEP_KEYS = ("action", "stage", *SIGNAL_KEYS, "tool_pose", "goal_pose", "joint_position", "goal_hand_kp", "episode",
              "step", "done")
 STORED_DTYPES = {"pointcloud": torch.float16, "point_labels": torch.uint8}
+TRAJ_INFO = "traj_info.json"
+# Per-step action size of each hand's datasets (LEAP demos; G2D-Pretrain shards in the canonical Shadow space).
+ACTION_DIMS = {"leap": LEAP_ACTION_DIM, "shadow": SHADOW_ACTION_DIM}
 
 
 class DatasetError(DexcraftError):
@@ -60,7 +65,7 @@ class Trajectory:
             goal_pose: np.ndarray) -> None:
         """Record the observation a policy saw, the action it took and the signals after the step."""
         row = {key: np.asarray(value) for key, value in obs.items()}
-        row["action"] = np.asarray(action, dtype=np.float32)
+        row["action"] = np.asarray(real_array(action), dtype=np.float32)
         for key in SIGNAL_KEYS:
             row[key] = np.asarray(bool(info[key]))
         row["stage"] = np.asarray(int(info["stage"]), dtype=np.int64)
@@ -148,8 +153,9 @@ class DemoWriter:
 
     def _write_meta(self) -> None:
         names = self.trajectory_names()
-        lengths = [json.loads((self.root / n / "traj_info.json").read_text())["length"] for n in names]
-        seeds = [json.loads((self.root / n / "traj_info.json").read_text())["seed"] for n in names]
+        infos = [read_traj_info(self.root / n) for n in names]
+        lengths = [info["length"] for info in infos]
+        seeds = [info["seed"] for info in infos]
         self.meta.update({"num_trajectories": len(names), "num_steps": int(sum(lengths)), "seeds": seeds})
         write_atomic(self.root / "meta.json", json.dumps(self.meta, indent=2) + "\n")
 
@@ -158,7 +164,45 @@ class DemoWriter:
         self._write_meta()
 
 
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_meta_fields(path: Path, meta: dict[str, Any]) -> None:
+    """The fields the commands read have the types they expect (one line naming the first that does not)."""
+    def bad(key: str, what: str) -> DatasetError:
+        return DatasetError(f"{path}: {key} must be {what}, got {meta.get(key)!r}")
+
+    if not isinstance(meta.get("task"), str):
+        raise bad("task", "a task name")
+    for key in ("hand", "source"):
+        if key in meta and not isinstance(meta[key], str):
+            raise bad(key, "a string")
+    if "obs_mode" in meta and meta["obs_mode"] not in OBS_MODES:
+        raise bad("obs_mode", f"one of {', '.join(OBS_MODES)}")
+    if "subgoals" in meta and meta["subgoals"] not in SUBGOAL_RULES:
+        raise bad("subgoals", f"one of {', '.join(SUBGOAL_RULES)}")
+    for key in ("num_trajectories", "num_steps"):
+        if (key == "num_trajectories" or key in meta) and not (_is_int(meta.get(key)) and meta[key] >= 0):
+            raise bad(key, "an integer >= 0")
+    for key in ("seeds", "attempted_seeds"):
+        value = meta.get(key, [])
+        if not (isinstance(value, list) and all(_is_int(v) and v >= 0 for v in value)):
+            raise bad(key, "a list of integers >= 0")
+    if len(meta.get("seeds", [])) != meta["num_trajectories"]:
+        raise DatasetError(f"{path}: lists {len(meta.get('seeds', []))} seeds for {meta['num_trajectories']} "
+                           "trajectories")
+    for key in ("failure_reasons", "attempt_modes"):
+        value = meta.get(key, {})
+        if not (isinstance(value, dict) and all(_is_int(v) for v in value.values())):
+            raise bad(key, "an object of counts")
+    cpu_s = meta.get("generation_cpu_s", 0.0)
+    if not (isinstance(cpu_s, (int, float)) and not isinstance(cpu_s, bool) and 0 <= cpu_s < float("inf")):
+        raise bad("generation_cpu_s", "a number >= 0")
+
+
 def read_meta(root: str | os.PathLike[str]) -> dict[str, Any]:
+    """A dataset folder's ``meta.json``, checked for format, version and the types of the fields read from it."""
     root = Path(root)
     path = root / "meta.json"
     if not root.is_dir():
@@ -169,29 +213,80 @@ def read_meta(root: str | os.PathLike[str]) -> dict[str, Any]:
         meta = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise DatasetError(f"{path}: unreadable metadata ({err.msg if hasattr(err, 'msg') else err})") from None
+    except OSError as err:
+        raise DatasetError(f"{path}: unreadable metadata ({err.strerror})") from None
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{path}: not a dexcraft dataset's metadata (a JSON {type(meta).__name__}, not an "
+                           "object)")
     if meta.get("format") != FORMAT:
         raise DatasetError(f"{root}: not a dexcraft demo dataset (format {meta.get('format')!r})")
     if meta.get("version") != VERSION:
         raise DatasetError(f"{root}: dataset version {meta.get('version')!r}, this reader knows {VERSION}")
+    _check_meta_fields(path, meta)
     return meta
+
+
+def read_traj_info(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A trajectory folder's ``traj_info.json`` (its seed, length and what its writer added), checked."""
+    file = Path(path) / TRAJ_INFO
+    try:
+        info = json.loads(file.read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: incomplete trajectory (no {TRAJ_INFO})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise DatasetError(f"{file}: unreadable (not JSON)") from None
+    if not isinstance(info, dict):
+        raise DatasetError(f"{file}: not a JSON object")
+    for key, low in (("seed", 0), ("length", 1)):
+        if not (_is_int(info.get(key)) and info[key] >= low):
+            raise DatasetError(f"{file}: {key} must be an integer >= {low}, got {info.get(key)!r}")
+    return info
 
 
 def _check_file_sizes(path: Path) -> None:
     """Every memmap file holds exactly the bytes its recorded shape and dtype need (else it was truncated)."""
     try:
         meta = json.loads((path / "meta.json").read_text())
-    except (OSError, json.JSONDecodeError):
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         raise DatasetError(f"{path}: truncated or corrupt trajectory (no readable meta.json)") from None
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{path}: truncated or corrupt trajectory (meta.json is not an object)")
     for key, entry in meta.items():
         if not isinstance(entry, dict) or "shape" not in entry or "dtype" not in entry:
             continue
         dtype = getattr(torch, str(entry["dtype"]).removeprefix("torch."), None)
         if not isinstance(dtype, torch.dtype):
             raise DatasetError(f"{path}: unknown dtype {entry['dtype']!r} for {key!r}")
-        expected = int(np.prod(entry["shape"])) * torch.empty((), dtype=dtype).element_size()
+        shape = entry["shape"]
+        if not (isinstance(shape, list) and all(_is_int(n) and n >= 0 for n in shape)):
+            raise DatasetError(f"{path}: bad shape {shape!r} for {key!r}")
+        expected = int(np.prod(shape)) * torch.empty((), dtype=dtype).element_size()
         file = path / f"{key}.memmap"
         if not file.is_file() or file.stat().st_size != expected:
             raise DatasetError(f"{path}: truncated or corrupt trajectory ({key}.memmap)")
+
+
+def _check_arrays(path: Path, td: TensorDict, hand: Any, length: int) -> None:
+    """The stored arrays hold what the readers assume: the recorded length, real and finite numbers, the
+    contract's per-step shapes (``keys``; actions of the dataset's hand) and stage ids in range."""
+    if td.batch_size[0] != length:
+        raise DatasetError(f"{path}: {td.batch_size[0]} steps stored, {TRAJ_INFO} records {length}")
+    for key, value in td.items():
+        if value.is_complex():
+            raise DatasetError(f"{path}: {key} holds complex numbers ({value.dtype})")
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise DatasetError(f"{path}: {key} holds NaN or inf")
+    shapes = {ACTION: (ACTION_DIMS[hand],)} if hand in ACTION_DIMS else {}
+    if hand == "leap":
+        shapes.update({key: spec.shape for key, spec in observation_keys("all").items()})
+    present = set(td.keys())
+    for key, shape in shapes.items():
+        if key in present and tuple(td[key].shape[1:]) != shape:
+            raise DatasetError(f"{path}: {key} has per-step shape {tuple(td[key].shape[1:])}, expected {shape}")
+    if STAGE in present:
+        stage = td[STAGE]
+        if stage.is_floating_point() or stage.dtype == torch.bool or bool(((stage < 0) | (stage >= N_STAGES)).any()):
+            raise DatasetError(f"{path}: {STAGE} must hold stage ids 0..{N_STAGES - 1}")
 
 
 class DemoDataset:
@@ -204,6 +299,10 @@ class DemoDataset:
         if len(self.names) != self.meta.get("num_trajectories"):
             raise DatasetError(f"{self.root}: meta.json lists {self.meta.get('num_trajectories')} trajectories, "
                                f"the folder holds {len(self.names)}")
+        expected = [_traj_name(i) for i in range(len(self.names))]
+        if self.names != expected:
+            wrong = next(name for name, want in zip(self.names, expected, strict=True) if name != want)
+            raise DatasetError(f"{self.root}: trajectory folders are not numbered 0..{len(expected) - 1} ({wrong})")
         self.required_keys = tuple(dict.fromkeys(STEP_KEYS + tuple(required_keys)))
 
     def __len__(self) -> int:
@@ -212,20 +311,28 @@ class DemoDataset:
     def trajectory(self, index: int) -> TensorDict:
         """Trajectory ``index`` as a float32 TensorDict [T] (memmapped files read into memory)."""
         path = self.root / self.names[index]
+        info = read_traj_info(path)
         _check_file_sizes(path)
         try:
             td = TensorDict.load_memmap(path)
             td = td.to_tensordict()  # reads every file: a truncated one fails here, not later in training
-        except (RuntimeError, ValueError, OSError, KeyError, json.JSONDecodeError) as err:
+        except (RuntimeError, ValueError, OSError, KeyError, TypeError, AttributeError, json.JSONDecodeError) as err:
             raise DatasetError(f"{path}: truncated or corrupt trajectory ({type(err).__name__})") from None
         present = set(td.keys())  # TensorDict has no `in` membership test
         missing = [key for key in self.required_keys if key not in present]
         if missing:
             raise DatasetError(f"{path}: missing keys {missing}")
+        _check_arrays(path, td, self.meta.get("hand"), info["length"])
         for key in STORED_DTYPES:
             if key in present:
                 td[key] = td[key].to(torch.float32)
         return td
+
+    def validate(self) -> DemoDataset:
+        """Read every trajectory once (a command that writes elsewhere checks its whole input first)."""
+        for index in range(len(self)):
+            self.trajectory(index)
+        return self
 
     def __iter__(self) -> Iterator[TensorDict]:
         for i in range(len(self)):
@@ -238,7 +345,7 @@ class DemoDataset:
         return torch.cat(list(self), dim=0)
 
     def lengths(self) -> list[int]:
-        return [json.loads((self.root / n / "traj_info.json").read_text())["length"] for n in self.names]
+        return [read_traj_info(self.root / n)["length"] for n in self.names]
 
     def bytes_on_disk(self) -> int:
         return sum(f.stat().st_size for f in self.root.rglob("*") if f.is_file())
@@ -266,19 +373,22 @@ def relabel_subgoals(root: str | os.PathLike[str], rule: str = DEFAULT_SUBGOAL_R
     if rule not in SUBGOAL_RULES:
         raise DatasetError(f"unknown sub-goal rule {rule!r}; rules: {', '.join(SUBGOAL_RULES)}")
     dataset = DemoDataset(root)
-    changed = 0
+    # Every trajectory is read and labelled before the first file is replaced: a bad one stops the command with
+    # the folder as it was.
+    relabelled = []
     for index, name in enumerate(dataset.names):
         td = dataset.trajectory(index)
         labels = rule_labels(td, rule)
         old = td["goal_hand_kp"].numpy()
         if labels.shape != old.shape:
             raise DatasetError(f"{dataset.root / name}: goal_hand_kp is {old.shape}, the labels are {labels.shape}")
-        if np.array_equal(labels, old):
-            continue
+        if not np.array_equal(labels, old):
+            relabelled.append((name, labels))
+    for name, labels in relabelled:
         path = dataset.root / name / f"{GOAL_HAND_KP}.memmap"
         tmp = path.with_name(f"{TMP_PREFIX}{path.name}")
         tmp.write_bytes(np.ascontiguousarray(labels).tobytes())
         os.replace(tmp, path)
-        changed += 1
+    changed = len(relabelled)
     write_atomic(dataset.root / "meta.json", json.dumps({**dataset.meta, "subgoals": rule}, indent=2) + "\n")
     return changed

@@ -416,6 +416,8 @@ def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed:
     source_ds = DemoDataset(sources_dir)
     if source_ds.meta.get("task") != task:
         raise ValueError(f"{sources_dir} holds {source_ds.meta.get('task')!r} demos, not {task!r}")
+    if len(source_ds) == 0:  # refused before `out` exists
+        raise ValueError(f"{sources_dir}: holds no source demos to generate from")
     sources = list(source_ds)
     obs_mode = source_ds.meta.get("obs_mode", "pointcloud")
     writer = DemoWriter(out, {"task": task, "hand": "leap", "source": "mimicgen", "obs_mode": obs_mode,

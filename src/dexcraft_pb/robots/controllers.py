@@ -53,13 +53,25 @@ class HandMotorConfig:
     velocity_gain: float = 1.0
 
 
+def real_array(values: np.ndarray | list[float], what: str = "action") -> np.ndarray:
+    """``values`` as a numpy array of real numbers (bool, int or float), or an ActionError: a complex array would
+    lose its imaginary part silently in the float conversion, and strings or objects are no actions at all."""
+    try:
+        arr = np.asarray(values)
+    except (ValueError, TypeError) as err:  # ragged nested lists
+        raise ActionError(f"{what} is not an array of numbers ({err})") from None
+    if arr.dtype.kind not in "biuf":
+        raise ActionError(f"{what} must hold real numbers, got dtype {arr.dtype}")
+    return arr
+
+
 def check_action(action: np.ndarray | list[float], dim: int, layout: str) -> np.ndarray:
     """``action`` as a float64 array of shape (dim,), or an ActionError naming the expected shape.
 
     Actions are float32 quantities: they are rounded to float32 first, so an action replayed from a stored
     (float32) dataset or produced by a float32 policy drives the simulation exactly like the original.
     """
-    arr = np.asarray(action, dtype=np.float32).astype(np.float64)
+    arr = real_array(action, f"action [{layout}]").astype(np.float32).astype(np.float64)
     if arr.shape != (dim,):
         raise ActionError(f"action must have shape ({dim},) [{layout}], got {tuple(arr.shape)}")
     if not np.all(np.isfinite(arr)):

@@ -5,6 +5,12 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from dexcraft_pb.errors import DexcraftError
+
+
+class NormalizerError(DexcraftError, ValueError):
+    """Data a normalizer cannot be fitted on (NaN or inf entries)."""
+
 
 class MinMaxNormalizer(nn.Module):
     """Maps each feature from its [low, high] range to [-1, 1]; constant features map to 0.
@@ -27,7 +33,8 @@ class MinMaxNormalizer(nn.Module):
         """Fit on data (..., dim): per-feature min and max over every leading dimension."""
         flat = data.reshape(-1, data.shape[-1]).to(torch.float32)
         if not torch.isfinite(flat).all():
-            raise ValueError("cannot fit a normalizer on data with NaN or inf")
+            bad = sorted({int(i) for i in (~torch.isfinite(flat)).nonzero()[:, 1].tolist()})
+            raise NormalizerError(f"cannot fit a normalizer on data with NaN or inf (features {bad})")
         self.low.copy_(flat.min(0).values)
         self.high.copy_(flat.max(0).values)
         return self
