@@ -69,13 +69,32 @@ def read_pretrain_meta(root: str | Path) -> dict[str, Any]:
         raise DexcraftError(f"{root}: not a G2D-Pretrain folder (no {META_FILE})")
     try:
         meta = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError):
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
         raise DexcraftError(f"{path}: unreadable metadata") from None
+    if not isinstance(meta, dict):
+        raise DexcraftError(f"{path}: not G2D-Pretrain metadata (a JSON {type(meta).__name__}, not an object)")
     if meta.get("format") != FORMAT:
         raise DexcraftError(f"{root}: not a G2D-Pretrain folder (format {meta.get('format')!r})")
     if meta.get("version") != VERSION:
         raise DexcraftError(f"{root}: G2D-Pretrain version {meta.get('version')!r}, this reader knows {VERSION}")
+    _check_meta_fields(path, meta)
     return meta
+
+
+def _check_meta_fields(path: Path, meta: dict[str, Any]) -> None:
+    """The fields the reader and the statistics read have the types they expect."""
+    shards, count, generation = meta.get("shards"), meta.get("num_trajectories"), meta.get("generation")
+    if not (isinstance(shards, list) and all(isinstance(name, str) and name.startswith(SHARD_PREFIX)
+                                             and "/" not in name for name in shards)):
+        raise DexcraftError(f"{path}: shards must be a list of {SHARD_PREFIX}* folder names, got {shards!r}")
+    if not (isinstance(count, int) and not isinstance(count, bool) and count >= 0):
+        raise DexcraftError(f"{path}: num_trajectories must be an integer >= 0, got {count!r}")
+    if not (isinstance(generation, dict) and isinstance(generation.get("source"), str)
+            and isinstance(generation.get("approach_only"), bool)):
+        raise DexcraftError(f"{path}: generation must be an object with its source and approach_only, got "
+                            f"{generation!r}")
+    if not isinstance(meta.get("pointcloud"), str):
+        raise DexcraftError(f"{path}: pointcloud must be a string, got {meta.get('pointcloud')!r}")
 
 
 def shard_name(index: int) -> str:

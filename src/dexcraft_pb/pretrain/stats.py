@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -33,16 +33,40 @@ from dexcraft_pb.pretrain.reader import PretrainDataset
 _AXES = ("x", "y", "z")
 
 
-def _read_jsonl(path: Path) -> list[dict[str, Any]]:
+# The fields of an attempts-log row that the statistics read, with their types.
+_ATTEMPT_FIELDS = {"accepted": bool, "reason": str, "grasp_type": str}
+
+
+def _attempt_row(row: Any) -> bool:
+    return isinstance(row, dict) and all(isinstance(row.get(k), t) for k, t in _ATTEMPT_FIELDS.items())
+
+
+def _run_row(row: Any) -> bool:
+    return isinstance(row, dict) and all(
+        row.get(k) is None or (isinstance(row[k], (int, float)) and not isinstance(row[k], bool))
+        for k in ("cpu_s", "wall_s", "workers", "accepted"))
+
+
+def _read_jsonl(path: Path, usable: Callable[[Any], bool]) -> tuple[list[dict[str, Any]], int]:
+    """(the usable rows, how many lines were skipped): a line cut off by a kill (the generator trims it on its
+    next run), or one that is not a JSON object with the fields read, is counted and left out."""
     if not path.is_file():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
+        return [], 0
+    rows, skipped = [], 0
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError):
+        raise DexcraftError(f"{path}: unreadable log") from None
+    for line in text.splitlines():
         try:
-            rows.append(json.loads(line))
+            row = json.loads(line)
         except json.JSONDecodeError:
-            continue  # a line cut off by a kill; the generator trims it on its next run
-    return rows
+            row = None
+        if usable(row):
+            rows.append(row)
+        else:
+            skipped += 1
+    return rows, skipped
 
 
 def _bytes(paths: Iterable[Path]) -> tuple[int, int]:
@@ -241,8 +265,8 @@ def dataset_stats(root: str | Path, figures: str | Path | None = None, cloud_tra
     """
     root = Path(root)
     meta = read_pretrain_meta(root)
-    attempts = _read_jsonl(root / ATTEMPTS_FILE)
-    runs = _read_jsonl(root / RUNS_FILE)
+    attempts, skipped_attempts = _read_jsonl(root / ATTEMPTS_FILE, _attempt_row)
+    runs, skipped_runs = _read_jsonl(root / RUNS_FILE, _run_row)
     dataset = PretrainDataset(root, pointcloud=False)
     rng = np.random.default_rng(seed)
     try:
@@ -298,6 +322,9 @@ def dataset_stats(root: str | Path, figures: str | Path | None = None, cloud_tra
         "trajectories_per_core_hour": round(run_accepted / (cpu_s / 3600.0), 1) if cpu_s > 0 else None,
         "trajectories_per_wall_core_hour": round(run_accepted / (wall_core_s / 3600.0), 1) if wall_core_s else None,
     }
+    skipped = {name: n for name, n in ((ATTEMPTS_FILE, skipped_attempts), (RUNS_FILE, skipped_runs)) if n}
+    if skipped:  # counted around, so said (the CLI repeats it on stderr)
+        summary["skipped_lines"] = skipped
     if compared is not None:
         summary["compare"] = {"root": str(compare), "pointcloud_stats": _cloud_summary(*compared)}
     if figures is not None:

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from dexcraft_pb.errors import DexcraftError
+from learning.cli.argtypes import seed
 
 
 def add_pretrain_data_parser(sub: Any, positive: Callable[[str], int],
@@ -30,7 +32,7 @@ def add_pretrain_data_parser(sub: Any, positive: Callable[[str], int],
     gen.add_argument("--num", type=positive, required=True, help="accepted trajectories wanted")
     gen.add_argument("--workers", type=positive, default=1, help="worker processes (default: %(default)s)")
     gen.add_argument("--out", required=True, help="dataset folder (a rerun with the same settings resumes it)")
-    gen.add_argument("--seed", type=int, default=0, help="generation seed (default: %(default)s)")
+    gen.add_argument("--seed", type=seed, default=0, help="generation seed (default: %(default)s)")
     gen.add_argument("--ray", metavar="ADDRESS", help="run on a Ray cluster (needs the 'cluster' extra)")
     gen.add_argument("--approach-only", action="store_true", help="trajectories end at the grasp")
     gen.add_argument("--store-pointcloud", action="store_true",
@@ -94,6 +96,9 @@ def cmd_pretrain_stats(args: argparse.Namespace) -> int:
     figures = None if args.no_figures else (args.figures or str(Path(args.path) / "stats"))
     summary = dataset_stats(args.path, figures=figures, cloud_trajectories=args.cloud_trajectories,
                             compare=args.compare)
+    for name, skipped in summary.get("skipped_lines", {}).items():
+        print(f"dexcraft: warning: {Path(args.path) / name}: {skipped} unreadable line(s) left out of the counts",
+              file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
         return 0
