@@ -8,6 +8,7 @@ parent writes the same outcomes whatever the worker count.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import queue
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -17,24 +18,24 @@ from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.pretrain.attempt import AttemptContext
 from dexcraft_pb.pretrain.folder import GenerationError
 from dexcraft_pb.pretrain.tasks import AttemptResult, JobSpec, run_task
+from dexcraft_pb.processes import parent_alive, run_tied_to_parent, tied_payload
 
 TaskIter = Iterator[tuple[int, int]]
 
 
-def _worker_main(job: JobSpec, tasks: Any, results: Any) -> None:
-    """A local worker process: one context, tasks in, results out; ends on None or when its parent is gone."""
+def _worker_main(job: JobSpec, tasks: Any, results: Any, parent_pid: int) -> None:
+    """A local worker process (started through ``run_tied_to_parent``): one context, tasks in, results out; ends
+    on None or when its parent is gone (at once where the kernel sends the death signal, else at the next item
+    or idle second)."""
     import torch
 
     torch.set_num_threads(1)
     results.cancel_join_thread()  # never block exit on unread results (the parent may be gone)
-    parent = multiprocessing.parent_process()
     context = AttemptContext()
-    while True:
+    while parent_alive(parent_pid):
         try:
             item = tasks.get(timeout=1.0)
         except queue.Empty:
-            if parent is not None and not parent.is_alive():
-                return
             continue
         if item is None:
             return
@@ -58,8 +59,9 @@ def local_results(job: JobSpec, tasks: TaskIter, workers: int) -> Iterator[list[
         return
     ctx = multiprocessing.get_context("spawn")
     task_queue, result_queue = ctx.Queue(), ctx.Queue()
-    procs = [ctx.Process(target=_worker_main, args=(job, task_queue, result_queue), daemon=True)
-             for _ in range(workers)]
+    payload = tied_payload(_worker_main, job)
+    procs = [ctx.Process(target=run_tied_to_parent, args=(os.getpid(), payload, task_queue, result_queue,
+                                                          os.getpid()), daemon=True) for _ in range(workers)]
     for proc in procs:
         proc.start()
     try:

@@ -16,7 +16,6 @@ import json
 import math
 import multiprocessing as mp
 import os
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,6 +27,7 @@ from dexcraft_pb.episodes import ClosestApproach, FrameRecorder, Recorder, run_e
 from dexcraft_pb.experts.runner import ExpertAgent
 from dexcraft_pb.io import write_atomic
 from dexcraft_pb.keys import STAGE_NAMES
+from dexcraft_pb.processes import exit_with_parent
 from dexcraft_pb.registration import make
 from dexcraft_pb.sim.video import write_gif
 
@@ -115,20 +115,6 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
     if out_dir is not None:
         write_atomic(Path(out_dir) / "eval_info.json", json.dumps(info, indent=2) + "\n")
     return info
-
-
-def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
-    """Pool initializer: end this worker as soon as ``parent_pid`` is gone.
-
-    A killed evaluator cannot terminate its pool, and its orphaned workers would otherwise run their episodes to
-    the end and then fail on the closed result pipe.
-    """
-    def watch() -> None:
-        while os.getppid() == parent_pid:
-            time.sleep(poll_s)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
 
 
 def _run_chunk(job: tuple[str, PolicyFactory, list[int], str | None, dict[str, Any]],
