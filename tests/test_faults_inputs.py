@@ -145,6 +145,22 @@ def _bad_checkpoints(case: Case, kind: str) -> Path:
     return run
 
 
+def _edited_checkpoints(case: Case, edit: Callable[[dict[str, Any]], Any]) -> Path:
+    """A run whose high and low levels hold the trained low level's checkpoint as ``edit`` changed it."""
+    run = case.run()
+    shutil.copytree(run / "low", run / "high")
+    for level in ("low", "high"):
+        path = run / level / "checkpoints" / "last.pt"
+        torch.save(edit(torch.load(path, weights_only=True)), path)
+    return run
+
+
+def _nan_weights(state: dict[str, Any]) -> dict[str, Any]:
+    name = next(k for k, v in state["model"].items() if v.is_floating_point() and v.numel())
+    state["model"][name].view(-1)[0] = float("nan")
+    return state
+
+
 def _collected(case: Case) -> Path:
     """A demo set recorded as `demos collect` records them (so collect resumes it)."""
     return _edit_meta(case.demos(), source="expert", attempted_seeds=[0, 1])
@@ -276,6 +292,14 @@ ROWS: dict[str, tuple[Row, str]] = {
                                    "action has per-step shape (21,)"),
     "folders-not-numbered-in-order": (lambda c: (["demos", "inspect", str(d := _renumbered(c.demos()))], [d]),
                                       "not numbered 0..1"),
+    "checkpoint-not-a-dict-eval": (lambda c: (_eval(d := _edited_checkpoints(c, lambda state: [1, 2])), [d]),
+                                   "not a dexcraft checkpoint (a list"),
+    "checkpoint-without-meta-train-resume": (lambda c: (_train(c.base["demos"], (d := _edited_checkpoints(
+        c, lambda state: {k: v for k, v in state.items() if k != "meta"})) / "low"), [d]), "'meta' missing"),
+    "checkpoint-meta-not-an-object-eval": (lambda c: (_eval(d := _edited_checkpoints(
+        c, lambda state: {**state, "meta": "[]"})), [d]), "run metadata is not a JSON object"),
+    "checkpoint-nan-weights-train-resume": (lambda c: (_train(c.base["demos"], (d := _edited_checkpoints(
+        c, _nan_weights)) / "low"), [d]), "hold NaN or inf"),
     "goal-noise-inf": (lambda c: (_train(c.base["demos"], c.out, "--goal-noise", "inf"), []),
                        "--goal-noise: must be a number >= 0"),
     "negative-videos": (lambda c: (_eval(c.base["run"], "--videos", "-1"), []), "--videos: must be an integer >= 0"),
