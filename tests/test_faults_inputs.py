@@ -283,6 +283,8 @@ ROWS: dict[str, tuple[Row, str]] = {
                                             "--no-figures"], [d]), "not an object"),
     "pretrain-meta-shards-not-a-list": (lambda c: (["pretrain-data", "stats", str(d := _pretrain_fields(
         c.g2d(), shards="shard_00000")), "--no-figures"], [d]), "shards must be a list"),
+    "pretrain-traj-info-missing": (lambda c: (["pretrain-data", "stats", str(d := _without_pretrain_traj_info(
+        c.g2d())), "--no-figures"], [d]), "no traj_info.json"),
     "complex-action-train-low": (lambda c: (_train(d := _with_complex_action(c), c.out), [d]), "complex numbers"),
     "wrong-shape-action-train-low": (lambda c: (_train(d := _with_narrow_action(c), c.out), [d]),
                                      "action has per-step shape (21,), expected (22,)"),
@@ -368,6 +370,11 @@ ROWS: dict[str, tuple[Row, str]] = {
 
 def _without_traj_info_of(root: Path) -> Path:
     (root / "traj_000001" / "traj_info.json").unlink()
+    return root
+
+
+def _without_pretrain_traj_info(root: Path) -> Path:
+    (root / "shard_00000" / "traj_000000" / "traj_info.json").unlink()
     return root
 
 

@@ -18,14 +18,13 @@ farthest-point sample may pick other points).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dexcraft_pb.demos.dataset import DemoDataset, read_meta
+from dexcraft_pb.demos.dataset import DemoDataset, read_meta, read_traj_info
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.pretrain.folder import META_FILE, read_pretrain_meta
 from dexcraft_pb.pretrain.renderer import SceneRenderer
@@ -56,7 +55,7 @@ class PretrainDataset:
 
     def info(self, index: int) -> dict[str, Any]:
         shard, i = self._index[index]
-        return json.loads((self.shards[shard].root / self.shards[shard].names[i] / "traj_info.json").read_text())
+        return read_traj_info(self.shards[shard].root / self.shards[shard].names[i])
 
     def stored(self, index: int) -> Any:
         """Trajectory ``index`` as stored (float32 TensorDict [T], no clouds added)."""
