@@ -81,7 +81,7 @@ def test_bad_demo_folders(demos, tmp_path):
     meta = json.loads((demos / "meta.json").read_text())
     other = tmp_path / "shadow"
     other.mkdir()
-    (other / "meta.json").write_text(json.dumps({**meta, "hand": "shadow", "num_trajectories": 0}))
+    (other / "meta.json").write_text(json.dumps({**meta, "hand": "shadow", "num_trajectories": 0, "seeds": []}))
     with pytest.raises(DexcraftError, match="'shadow'-hand"):
         train_low_level("lighter", other, tmp_path / "y", steps=1, progress=False)
 
