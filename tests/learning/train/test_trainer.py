@@ -35,13 +35,14 @@ def sample():
 
 torch.set_num_threads(1)
 torch.manual_seed(3)  # weights are initialised before train() runs: seed first
-cfg = TrainConfig(steps=60, lr=1e-2, warmup_steps=5, checkpoint_every=5, log_every=5, seed=3)
+every = int(sys.argv[3]) if len(sys.argv) > 3 else 5
+cfg = TrainConfig(steps=60, lr=1e-2, warmup_steps=5, checkpoint_every=every, log_every=5, seed=3)
 train(Toy(), sample, cfg, sys.argv[1], progress=False)
 """
 
 
-def run(run_dir, delay=None, background=False):
-    args = [sys.executable, "-c", SCRIPT, str(run_dir)] + ([str(delay)] if delay else [])
+def run(run_dir, delay=None, background=False, checkpoint_every=5):
+    args = [sys.executable, "-c", SCRIPT, str(run_dir), str(delay or 0), str(checkpoint_every)]
     if background:
         return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     subprocess.run(args, check=True, timeout=300, capture_output=True)
@@ -88,16 +89,17 @@ def test_bad_checkpoints_and_diverging_loss_fail_clearly(tmp_path):
 
 
 def test_a_run_killed_before_its_first_checkpoint_starts_over_cleanly(tmp_path):
-    run(tmp_path / "straight")
-    proc = run(tmp_path / "early", delay=0.2, background=True)  # 0.2 s a step: no checkpoint for a second
+    run(tmp_path / "straight", checkpoint_every=20)
+    # logged every 5 steps, checkpointed every 20: killed once a loss row is on disk but no checkpoint is
+    proc = run(tmp_path / "early", delay=0.1, background=True, checkpoint_every=20)
     log = tmp_path / "early" / "loss.csv"
     deadline = time.time() + 120
-    while time.time() < deadline and not log.exists():
+    while time.time() < deadline and not (log.exists() and len(log.read_text().splitlines()) >= 2):
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert log.exists() and not (tmp_path / "early" / "checkpoints" / "last.pt").exists()
-    run(tmp_path / "early")  # the rerun finishes
+    assert len(log.read_text().splitlines()) >= 2 and not (tmp_path / "early" / "checkpoints" / "last.pt").exists()
+    run(tmp_path / "early", checkpoint_every=20)  # the rerun finishes (598d575: a second header, then a crash)
     a = load_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pt")
     b = load_checkpoint(tmp_path / "early" / "checkpoints" / "last.pt")
     for key in a["model"]:
