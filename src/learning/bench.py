@@ -9,13 +9,13 @@ from __future__ import annotations
 import dataclasses
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 from torch import Tensor
 
-from dexcraft_pb.benchmarks import machine_info
+from dexcraft_pb.benchmarks import machine_info, median_ms
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.keys import N_POINTS
 from learning.modules.dense_gmm import DenseGMMHead, DenseGMMNet
@@ -107,17 +107,6 @@ def _synthetic_batch(
     return out
 
 
-def _median_ms(fn: Callable[[], object], repeats: int, warmup: int) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times)
-
-
 def bench_low_level(
     config: GoalDiffusionConfig,
     threads: int = 1,
@@ -162,9 +151,9 @@ def bench_low_level(
                 "encoder_params": float(sum(p.numel() for p in model.encoder.parameters())),
                 "unet_params": float(sum(p.numel() for p in model.unet.parameters())),
                 "threads": float(threads),
-                "encoder_ms": _median_ms(lambda: model.encode(**obs), repeats, 2),
-                "unet_ms": _median_ms(lambda: model.unet.denoise(x, t, cond_film), repeats, 2),
-                "chunk_ms": _median_ms(lambda: model.sample_actions(**obs, generator=gen), repeats, 2),
+                "encoder_ms": median_ms(lambda: model.encode(**obs), repeats, 2),
+                "unet_ms": median_ms(lambda: model.unet.denoise(x, t, cond_film), repeats, 2),
+                "chunk_ms": median_ms(lambda: model.sample_actions(**obs, generator=gen), repeats, 2),
             }
         if train_batch_size > 0:
             model.train()
@@ -177,7 +166,7 @@ def bench_low_level(
                 model.compute_loss(action, **batch, generator=gen).backward()
                 optimizer.step()
 
-            step_ms = _median_ms(train_step, train_repeats, 1)
+            step_ms = median_ms(train_step, train_repeats, 1)
             result["train_step_ms"] = step_ms
             result["train_samples_per_s"] = train_batch_size / (step_ms / 1e3)
         return result

@@ -76,14 +76,19 @@ class GoalDiffusionPolicy(PolicyModel):
             "point_features": features,
         }
 
-    def compute_loss(self, batch: TensorDictBase) -> Tensor:
-        action = self.action_norm.normalize(batch[ACTION].to(torch.float32))
+    def training_goal(self, batch: TensorDictBase) -> Tensor:
+        """The batch's sub-goals as the loss sees them: perturbed by the configured goal noise, if any."""
         goal = batch[GOAL_HAND_KP].to(torch.float32)
         if self.config.goal_noise > 0 or self.config.goal_rotation_noise_deg > 0:
             perturbed = perturb_keypoints(goal, self.config.goal_noise, self.config.goal_rotation_noise_deg)
             # only the sub-goals of the later stages: those are the ones a learned high level misses
             later = (batch[STAGE] >= self.config.goal_noise_min_stage).view(-1, 1, 1)
             goal = torch.where(later, perturbed, goal)
+        return goal
+
+    def compute_loss(self, batch: TensorDictBase) -> Tensor:
+        action = self.action_norm.normalize(batch[ACTION].to(torch.float32))
+        goal = self.training_goal(batch)
         return self.net.compute_loss(action, **self._inputs(batch[OBS], goal, train=True))
 
     def predict_chunk(self, obs: TensorDictBase, goal_hand_kp: Tensor,

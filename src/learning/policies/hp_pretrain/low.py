@@ -28,9 +28,8 @@ from dexcraft_pb.robots.canonical import (
     loss_mask,
     state_to_canonical,
 )
-from learning.data.augment import perturb_keypoints
 from learning.data.canonical import CanonicalDemoWindows
-from learning.data.keys import ACTION, GOAL_HAND_KP, OBS, POLICY_STATE_KEYS, STAGE
+from learning.data.keys import ACTION, OBS, POLICY_STATE_KEYS
 from learning.modules.diffusion import GoalDiffusionConfig
 from learning.policies.goal_diffusion import GoalDiffusionPolicy, GoalDiffusionPolicyConfig
 
@@ -100,11 +99,7 @@ class CanonicalDiffusionPolicy(GoalDiffusionPolicy):
         if not (self.config.mask_unused_slots and self.config.hand == "leap"):
             return super().compute_loss(batch)
         action = self.action_norm.normalize(batch[ACTION].to(torch.float32))
-        goal = batch[GOAL_HAND_KP].to(torch.float32)
-        if self.config.goal_noise > 0 or self.config.goal_rotation_noise_deg > 0:
-            perturbed = perturb_keypoints(goal, self.config.goal_noise, self.config.goal_rotation_noise_deg)
-            later = (batch[STAGE] >= self.config.goal_noise_min_stage).view(-1, 1, 1)
-            goal = torch.where(later, perturbed, goal)
+        goal = self.training_goal(batch)
         mask = torch.as_tensor(loss_mask(self.config.hand))
         return masked_diffusion_loss(self.net, action, mask, **self._inputs(batch[OBS], goal, train=True))
 
