@@ -161,9 +161,10 @@ def test_two_collections_into_one_folder_keep_exactly_num_and_no_seed_twice(tmp_
     meta = json.loads((out / "meta.json").read_text())
     assert meta["seeds"] == [0, 1] and meta["attempted_seeds"] == [0, 1] and meta["num_trajectories"] == 2
     assert_clean_dataset(out, 2)
-    # the second writer saw the first and waited for it (one notice line, not an error)
+    # where the two overlapped, the second writer waited for the first (one notice line, not an error); whether they
+    # overlap depends on the machine's load, so the waiting itself is tested against a lock holder below
     waited = [line for _, stderr in results for line in error_lines(stderr) if "waiting for it to finish" in line]
-    assert len(waited) == 1 and "is being written by another process (pid" in waited[0]
+    assert len(waited) <= 1 and all("is being written by another process (pid" in line for line in waited)
 
 
 def _holder(folder: Path, seconds: float) -> subprocess.Popen:
