@@ -217,8 +217,10 @@ class GoalConditionedDiffusion(nn.Module):
         state: Tensor,
         point_features: Tensor | None = None,
         generator: torch.Generator | None = None,
+        action_mask: Tensor | None = None,
     ) -> Tensor:
-        """Denoising loss: MSE between the UNet output and its target (the added noise for epsilon).
+        """Denoising loss: MSE between the UNet output and its target (the added noise for epsilon); with
+        ``action_mask`` ((Da,) bool) averaged over the masked action entries only.
 
         Args:
             action: ``[B, H, Da]`` normalised action chunk.
@@ -244,7 +246,10 @@ class GoalConditionedDiffusion(nn.Module):
             target = action
         else:
             target = self.noise_scheduler.get_velocity(action, noise, steps)
-        return functional.mse_loss(self.unet(noisy, steps, cond), target)
+        if action_mask is None:
+            return functional.mse_loss(self.unet(noisy, steps, cond), target)
+        error = functional.mse_loss(self.unet(noisy, steps, cond), target, reduction="none")
+        return error[..., action_mask].mean()
 
     def sample_actions(
         self,

@@ -16,7 +16,6 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
-from torch.nn import functional
 
 from dexcraft_pb.demos.dataset import DemoDataset
 from dexcraft_pb.errors import DexcraftError
@@ -101,30 +100,13 @@ class CanonicalDiffusionPolicy(GoalDiffusionPolicy):
         action = self.action_norm.normalize(batch[ACTION].to(torch.float32))
         goal = self.training_goal(batch)
         mask = torch.as_tensor(loss_mask(self.config.hand))
-        return masked_diffusion_loss(self.net, action, mask, **self._inputs(batch[OBS], goal, train=True))
+        return self.net.compute_loss(action, **self._inputs(batch[OBS], goal, train=True), action_mask=mask)
 
     def initialise_from(self, run: str | Path, transfer: str = "full", normalizer: str = "task") -> dict[str, Any]:
         """Load a pretraining run's weights (``learning.policies.hp_pretrain.transfer``); returns the record."""
         from learning.policies.hp_pretrain.transfer import initialise_from
 
         return initialise_from(self, run, transfer, normalizer)
-
-
-def masked_diffusion_loss(net: Any, action: Tensor, mask: Tensor, **inputs: Tensor | None) -> Tensor:
-    """``GoalConditionedDiffusion.compute_loss`` with the MSE averaged over the action entries in ``mask`` (Da,)."""
-    B = action.shape[0]
-    cond = net.encode(**inputs)
-    noise = torch.randn(action.shape, device=action.device, dtype=action.dtype)
-    steps = torch.randint(0, net.config.num_train_timesteps, (B,), device=action.device)
-    noisy = net.noise_scheduler.add_noise(action, noise, steps)
-    if net.config.prediction_type == "epsilon":
-        target = noise
-    elif net.config.prediction_type == "sample":
-        target = action
-    else:
-        target = net.noise_scheduler.get_velocity(action, noise, steps)
-    error = functional.mse_loss(net.unet(noisy, steps, cond), target, reduction="none")
-    return error[..., mask].mean()
 
 
 class CanonicalLow:
