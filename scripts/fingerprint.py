@@ -21,8 +21,8 @@ from pathlib import Path
 
 # Fields of a json file that depend on when or where a run happened, not on what it computed.
 VOLATILE = {"wall_time_s", "steps_per_s", "samples_per_s", "created", "time", "elapsed_s", "duration_s",
-            "episodes_per_min", "wall_s", "eval_s", "eval_ep_s", "path", "eval_info", "demos", "sources", "run",
-            "out", "seconds", "source_dataset", "generation_cpu_s"}
+            "episodes_per_min", "wall_s", "eval_s", "eval_ep_s", "resumed_episodes", "path", "eval_info", "demos",
+            "sources", "run", "out", "seconds", "source_dataset", "generation_cpu_s"}
 
 
 def _run(*args: str) -> str:
@@ -71,8 +71,8 @@ def fingerprint(out: Path, task: str, steps: int) -> dict[str, object]:
         curve = (run / level / "loss.csv").read_text()
         result[level] = {"final_loss": summary["final_loss"],
                          "loss_csv": hashlib.sha256(curve.encode()).hexdigest()[:16]}
-    _run("eval", "--run", str(run), "--task", task, "--episodes", "3", "--workers", "1", "--max-steps", "40",
-         "--videos", "0", "--seed", "100000", "--json")
+    _run("eval", "--run", str(run), "--task", task, "--episodes", "3", "--workers", "1", "--batch-envs", "1",
+         "--max-steps", "40", "--videos", "0", "--seed", "100000", "--json")
     info = json.loads((run / f"eval_{task}" / "eval_info.json").read_text())
     result["eval"] = _strip({"aggregated": info["aggregated"], "per_episode": info["per_episode"]})
     return result

@@ -7,6 +7,7 @@ A run folder holds ``checkpoints/last.pt`` (written atomically by the trainer), 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -20,6 +21,15 @@ from dexcraft_pb.errors import DexcraftError
 def checkpoint_path(run: str | Path) -> Path:
     """The checkpoint a run folder trains into and is loaded from."""
     return Path(run) / "checkpoints" / "last.pt"
+
+
+def file_digest(path: str | Path) -> str:
+    """The sha256 of a file (a checkpoint's identity in evaluation records and transfer provenance)."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def has_checkpoint(run: str | Path) -> bool:

@@ -45,7 +45,7 @@ def _init_from(args: argparse.Namespace) -> dict[str, str] | None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from learning.checkpoints import checkpoint_path, has_checkpoint
+    from learning.checkpoints import checkpoint_path, file_digest, has_checkpoint
     from learning.eval.rollout import evaluate
     from learning.policies.registry import DEFAULT_METHOD, ActOptions, get_method
 
@@ -70,7 +70,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     factory = method.actor(str(run), args.task, options)
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
-                    meta={"run": str(run), "method": method.name, "subgoal_filter": args.subgoal_filter,
+                    batch_envs=args.batch_envs, progress=not args.json,
+                    meta={"run": str(run), "method": method.name,
+                          # which weights: a resumed evaluation of a retrained run starts over
+                          "checkpoints": {level: file_digest(checkpoint_path(run / level))
+                                          for level in method.needed_levels()},
+                          "subgoal_filter": args.subgoal_filter,
                           "subgoal": args.subgoal, "oracle": args.oracle, "execute_steps": args.execute_steps,
                           **({"oracle_rule": args.oracle_rule} if args.oracle else {})})
     agg = info["aggregated"]

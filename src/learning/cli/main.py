@@ -184,6 +184,10 @@ def build_parser() -> Parser:
     evaluate.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     evaluate.add_argument("--episodes", type=positive, default=100, help="episodes (default: %(default)s)")
     evaluate.add_argument("--workers", type=positive, default=1, help="worker processes (default: %(default)s)")
+    evaluate.add_argument("--batch-envs", type=positive, default=8, metavar="N",
+                          help="environments each worker steps together, planned in one policy call (the "
+                               "networks always see N rows, so a seed's result depends on N but never on the "
+                               "other episodes or the worker count; 1: one by one) (default: %(default)s)")
     evaluate.add_argument("--seed", type=seed, default=100_000, help="first seed, disjoint from demo seeds")
     evaluate.add_argument("--subgoal-filter", choices=("kalman",), help="smooth sub-goals over time")
     evaluate.add_argument("--subgoal", choices=("sample", "mode"), default="sample",

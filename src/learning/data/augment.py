@@ -5,8 +5,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from learning.modules.rng import Generators, draw
 
-def random_point_subset(points: Tensor, labels: Tensor, keep: int, generator: torch.Generator | None = None,
+
+def random_point_subset(points: Tensor, labels: Tensor, keep: int, generator: Generators = None,
                         object_share: float = 0.0) -> tuple[Tensor, Tensor]:
     """``keep`` random points of each cloud: ``points`` (B, ..., N, 3) and ``labels`` (B, ..., N, C).
 
@@ -17,25 +19,28 @@ def random_point_subset(points: Tensor, labels: Tensor, keep: int, generator: to
     the rest with the other points (and with more object points when those run out). The hand fills most of
     the cloud around a small tool (a pen: ~60 object points of 1024), so a uniform subset keeps few of the
     points that locate the tool and the goal; 0 gives the uniform subset.
+
+    ``generator`` may be one generator per batch element (``learning.modules.rng``): each element then draws its
+    subset as it would alone.
     """
     B, N = points.shape[0], points.shape[-2]
     if not keep or keep >= N:
         return points, labels
     if object_share > 0:
         return _object_share_subset(points, labels, keep, generator, object_share)
-    order = torch.rand(B, N, generator=generator).argsort(dim=1)[:, :keep]
+    order = draw(torch.rand, (B, N), generator).argsort(dim=1)[:, :keep]
     index = order.view(B, *([1] * (points.dim() - 3)), keep, 1).expand(*points.shape[:-2], keep, 1)
     return (points.gather(-2, index.expand(*index.shape[:-1], points.shape[-1])),
             labels.gather(-2, index.expand(*index.shape[:-1], labels.shape[-1])))
 
 
-def _object_share_subset(points: Tensor, labels: Tensor, keep: int, generator: torch.Generator | None,
+def _object_share_subset(points: Tensor, labels: Tensor, keep: int, generator: Generators,
                          object_share: float) -> tuple[Tensor, Tensor]:
     """`random_point_subset` with object points reserved; one subset per cloud (the frames of a window hold
     different points, so each frame picks its own object points)."""
     lead, N = points.shape[:-2], points.shape[-2]
     flat_points, flat_labels = points.reshape(-1, N, points.shape[-1]), labels.reshape(-1, N, labels.shape[-1])
-    key = torch.rand(flat_points.shape[0], N, generator=generator)
+    key = draw(torch.rand, (flat_points.shape[0], N), generator)
     is_object = flat_labels[..., 0] > 0.5
     object_rank = key.masked_fill(~is_object, 2.0).argsort(dim=1).argsort(dim=1)  # 0, 1, ... over object points
     reserved = is_object & (object_rank < round(object_share * keep))

@@ -17,6 +17,8 @@ import math
 import torch
 from torch import Tensor, nn
 
+from learning.modules.rng import Generators, multinomial
+
 __all__ = [
     "DenseGMMHead",
     "DenseGMMNet",
@@ -140,16 +142,17 @@ def _pick(means: Tensor, idx: Tensor) -> Tensor:
 def sample_subgoal(
     means: Tensor,
     logits: Tensor,
-    generator: torch.Generator | None = None,
+    generator: Generators = None,
     mask: Tensor | None = None,
 ) -> Tensor:
     """Draw an anchor ``i ~ Categorical(softmax(logits))`` per sample and return its mean ``B,K,3``.
 
     No Gaussian noise is added: the paper uses the selected mean directly. Pass a seeded ``generator`` for
-    reproducible draws. ``means`` ``B,N,K,3``, ``logits`` ``B,N``, optional ``mask`` ``B,N`` bool.
+    reproducible draws (or one per row, ``learning.modules.rng``). ``means`` ``B,N,K,3``, ``logits`` ``B,N``,
+    optional ``mask`` ``B,N`` bool.
     """
     probs = mixture_log_weights(logits, mask=mask).exp()
-    idx = torch.multinomial(probs, 1, generator=generator).squeeze(-1)
+    idx = multinomial(probs, generator).squeeze(-1)
     return _pick(means, idx)
 
 

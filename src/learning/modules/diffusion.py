@@ -22,6 +22,7 @@ from torch import Tensor, nn
 from torch.nn import functional
 
 from learning.modules.act3d_encoder import Act3DEncoder, Act3DEncoderConfig
+from learning.modules.rng import Generators, draw, per_row
 from learning.modules.unet1d import ConditionalUnet1D
 
 __all__ = [
@@ -258,14 +259,15 @@ class GoalConditionedDiffusion(nn.Module):
         goal_hand_kp: Tensor,
         state: Tensor,
         point_features: Tensor | None = None,
-        generator: torch.Generator | None = None,
+        generator: Generators = None,
         num_inference_steps: int | None = None,
     ) -> Tensor:
         """Sample a normalised action chunk by DDIM (eta = 0).
 
         Args:
             pointcloud, hand_kp, goal_hand_kp, state, point_features: as in :meth:`encode`.
-            generator: source of the initial noise; the same seed gives the same chunk.
+            generator: source of the initial noise; the same seed gives the same chunk. One generator per batch
+                row (``learning.modules.rng``) gives each row the noise it would draw alone.
             num_inference_steps: DDIM steps; ``config.num_inference_steps`` when None.
 
         Returns:
@@ -277,12 +279,13 @@ class GoalConditionedDiffusion(nn.Module):
             cond = self.encode(pointcloud, hand_kp, goal_hand_kp, state, point_features)
             B = cond.shape[0]
             shape = (B, self.config.horizon, self.config.action_dim)
-            x = torch.randn(shape, generator=generator, device=cond.device, dtype=cond.dtype)
+            x = draw(torch.randn, shape, generator, device=cond.device, dtype=cond.dtype)
             self.sampler.set_timesteps(
                 num_inference_steps or self.config.num_inference_steps, device=cond.device
             )
             cond_film = self.unet.condition_film(cond)  # once per chunk, not once per denoising step
             for t in self.sampler.timesteps:
                 prediction = self.unet.denoise(x, t, cond_film)
-                x = self.sampler.step(prediction, t, x, generator=generator).prev_sample
+                # DDIM with eta = 0 draws nothing here; per-row generators are only for the initial noise
+                x = self.sampler.step(prediction, t, x, generator=None if per_row(generator) else generator).prev_sample
         return x.clone()

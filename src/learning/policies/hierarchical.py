@@ -25,13 +25,17 @@ Options:
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
 from filterpy.kalman import KalmanFilter
 from tensordict import TensorDict
+from torch import Tensor
 
+from dexcraft_pb.errors import DexcraftError
 from learning.data.keys import LOW_OBS_KEYS
 from learning.policies.dense_gmm import SubgoalPolicy
 from learning.policies.goal_diffusion import GoalDiffusionPolicy
@@ -77,11 +81,40 @@ class SubgoalKalman:
         return self.kf.x.reshape(z.shape).copy()
 
 
+@dataclass
+class EpisodeState:
+    """What one episode of a hierarchical policy carries between steps (several run side by side when batched)."""
+
+    history: deque[dict[str, np.ndarray]]
+    generator: torch.Generator  # the episode's own sampling noise
+    oracle: np.ndarray | None = None
+    filter: SubgoalKalman | None = None
+    queue: list[np.ndarray] = field(default_factory=list)
+    oracle_index: int = 0
+    subgoal: np.ndarray | None = None
+
+
+def _pad_rows(tensor: Tensor, rows: int) -> Tensor:
+    """``tensor`` (k, ...) grown to ``rows`` rows by repeating its first row (the extra rows are discarded)."""
+    extra = rows - tensor.shape[0]
+    return tensor if extra <= 0 else torch.cat([tensor, tensor[:1].expand(extra, *tensor.shape[1:])])
+
+
 class HierarchicalPolicy:
-    """``reset()`` / ``act(obs, info)`` over a trained high level (or an oracle) and a trained low level."""
+    """``reset()`` / ``act(obs, info)`` over a trained high level (or an oracle) and a trained low level.
+
+    ``new_episode`` / ``act_batch`` run several episodes through one network call per chunk (batched
+    evaluation). The networks are then always called with ``rows`` rows (the evaluation's slot count), real
+    episodes first and copies after: a network's rounding may depend on the batch shape, but at a fixed shape
+    each row's result depends on that row alone, so an episode acts exactly as it does in any other company.
+    ``act`` is ``act_batch`` with one row.
+
+    ``oracle``: one sub-goal sequence (K-keypoint arrays, in order) for every episode, or a mapping from episode
+    seed to the sequence recorded from that seed.
+    """
 
     def __init__(self, low: GoalDiffusionPolicy, high: SubgoalPolicy | None = None,
-                 subgoal_filter: str | None = None, oracle: np.ndarray | None = None,
+                 subgoal_filter: str | None = None, oracle: np.ndarray | Mapping[int, np.ndarray] | None = None,
                  oracle_threshold: float | None = None, seed: int = 0, subgoal_mode: bool = False,
                  execute_steps: int | None = None, oracle_rule: str = "reach") -> None:
         if high is None and oracle is None and not low.config.zero_goal:
@@ -94,55 +127,108 @@ class HierarchicalPolicy:
         if execute_steps is not None and not 1 <= execute_steps <= n_action:
             raise ValueError(f"execute_steps must be in 1..{n_action} (the low level's n_action), got {execute_steps}")
         self.execute_steps = execute_steps or n_action
-        self.filter = SubgoalKalman(3 * low.config.num_keypoints) if subgoal_filter == "kalman" else None
+        self.subgoal_filter = subgoal_filter
         self.oracle = oracle
         self.oracle_rule = oracle_rule
         self.oracle_threshold = ORACLE_RULES[oracle_rule] if oracle_threshold is None else oracle_threshold
         self.subgoal_mode = subgoal_mode
         self.seed = seed
+        self.state: EpisodeState | None = None
         self.reset()
 
-    def reset(self, episode_seed: int | None = None) -> None:
-        """Start an episode; its sampling noise comes from (policy seed, episode seed), so episodes differ."""
-        self.history: deque[dict[str, np.ndarray]] = deque(maxlen=self.n_obs)
-        self.queue: list[np.ndarray] = []
+    def new_episode(self, episode_seed: int | None = None) -> EpisodeState:
+        """A fresh episode; its sampling noise comes from (policy seed, episode seed), so episodes differ."""
         streams = [self.seed] if episode_seed is None else [self.seed, episode_seed]
-        self.generator = torch.Generator().manual_seed(int(np.random.SeedSequence(streams).generate_state(1)[0]))
-        self.oracle_index = 0
-        self.subgoal: np.ndarray | None = None
-        if self.filter is not None:
-            self.filter.reset()
+        generator = torch.Generator().manual_seed(int(np.random.SeedSequence(streams).generate_state(1)[0]))
+        oracle = self.oracle
+        if isinstance(oracle, Mapping):
+            if episode_seed not in oracle:
+                raise DexcraftError(f"oracle mode needs a demo recorded from seed {episode_seed}; "
+                                    "evaluate on the demo seeds")
+            oracle = oracle[episode_seed]
+        kalman = SubgoalKalman(3 * self.low.config.num_keypoints) if self.subgoal_filter == "kalman" else None
+        return EpisodeState(deque(maxlen=self.n_obs), generator, oracle, kalman)
 
-    def _subgoal(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
-        if self.oracle is not None:
-            hand = obs["hand_kp"]
-            if self.oracle_rule == "stage":
-                if info is not None and "stage" in info:  # the task already moved on: so does the oracle
-                    self.oracle_index = max(self.oracle_index, min(int(info["stage"]), len(self.oracle) - 1))
-                while (self.oracle_index < len(self.oracle) - 1 and np.linalg.norm(
-                        hand - self.oracle[self.oracle_index], axis=-1).mean() < self.oracle_threshold):
-                    self.oracle_index += 1
-            else:  # reach: the end-effector (palm keypoint, index 0) at the current sub-goal's
-                while (self.oracle_index < len(self.oracle) - 1 and np.linalg.norm(
-                        hand[0] - self.oracle[self.oracle_index][0]) < self.oracle_threshold):
-                    self.oracle_index += 1
-            return self.oracle[self.oracle_index]
-        if self.high is None:  # a goal-free low level: it ignores the goal, which is zeros
-            return np.zeros((self.low.config.num_keypoints, 3), dtype=np.float32)
-        goal = self.high.predict(torch.as_tensor(obs["pointcloud"])[None], torch.as_tensor(obs["point_labels"])[None],
-                                 torch.as_tensor(obs["hand_kp"])[None], mode=self.subgoal_mode,
-                                 generator=self.generator)[0].numpy()
-        return self.filter.update(goal) if self.filter is not None else goal
+    def reset(self, episode_seed: int | None = None) -> None:
+        """Start the episode ``act`` drives."""
+        by_seed = isinstance(self.oracle, Mapping)  # a seed-keyed oracle needs the seed to start
+        self.state = None if by_seed and episode_seed is None else self.new_episode(episode_seed)
+
+    @property
+    def generator(self) -> torch.Generator:
+        """The sampling noise of the episode ``act`` drives."""
+        assert self.state is not None
+        return self.state.generator
+
+    @property
+    def subgoal(self) -> np.ndarray | None:
+        """The sub-goal the episode ``act`` drives is following."""
+        return None if self.state is None else self.state.subgoal
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
-        self.history.append(obs)
-        while len(self.history) < self.n_obs:
-            self.history.appendleft(obs)  # episode start: repeat the first frame, as the training padding does
-        if not self.queue:
-            self.subgoal = self._subgoal(obs, info)
-            window = TensorDict({key: torch.as_tensor(np.stack([o[key] for o in self.history]))[None]
-                                 for key in LOW_OBS_KEYS}, batch_size=[1])
-            goal = torch.as_tensor(self.subgoal, dtype=torch.float32)[None]
-            chunk = self.low.predict_chunk(window, goal, generator=self.generator)[0].numpy()
-            self.queue = list(chunk[:self.execute_steps].astype(np.float64))
-        return self.queue.pop(0)
+        if self.state is None:
+            raise ValueError("reset(episode_seed) first: the oracle's sub-goals are looked up by episode seed")
+        return self.act_batch([self.state], [obs], [info])[0]
+
+    def act_batch(self, states: Sequence[EpisodeState], observations: Sequence[dict[str, np.ndarray]],
+                  infos: Sequence[dict[str, Any] | None], rows: int | None = None) -> list[np.ndarray]:
+        """One action per episode; the episodes whose chunk ran out plan a new one together (``rows`` rows)."""
+        for state, obs in zip(states, observations, strict=True):
+            state.history.append(obs)
+            while len(state.history) < self.n_obs:
+                state.history.appendleft(obs)  # episode start: repeat the first frame, as the training padding does
+        planning = [i for i, state in enumerate(states) if not state.queue]
+        if planning:
+            rows = max(rows or len(planning), len(planning))
+            self._plan([states[i] for i in planning], [observations[i] for i in planning],
+                       [infos[i] for i in planning], rows)
+        return [state.queue.pop(0) for state in states]
+
+    def _plan(self, states: list[EpisodeState], observations: list[dict[str, np.ndarray]],
+              infos: list[dict[str, Any] | None], rows: int) -> None:
+        """A sub-goal and an action chunk for each of ``states`` (networks called with ``rows`` rows)."""
+        # rows past the real episodes draw from throwaway generators, never from an episode's
+        generators = [state.generator for state in states] + [torch.Generator() for _ in range(rows - len(states))]
+        subgoals = self._subgoals(states, observations, infos, generators)
+        window = TensorDict({key: _pad_rows(torch.as_tensor(np.stack([np.stack([o[key] for o in state.history])
+                                                                      for state in states])), rows)
+                             for key in LOW_OBS_KEYS}, batch_size=[rows])
+        goal = _pad_rows(torch.as_tensor(np.stack(subgoals), dtype=torch.float32), rows)
+        chunks = self.low.predict_chunk(window, goal, generator=generators)[:len(states)].numpy()
+        for state, subgoal, chunk in zip(states, subgoals, chunks, strict=True):
+            state.subgoal = subgoal
+            state.queue = list(chunk[:self.execute_steps].astype(np.float64))
+
+    def _subgoals(self, states: list[EpisodeState], observations: list[dict[str, np.ndarray]],
+                  infos: list[dict[str, Any] | None], generators: list[torch.Generator]) -> list[np.ndarray]:
+        if self.oracle is not None:
+            return [self._oracle_subgoal(state, obs, info)
+                    for state, obs, info in zip(states, observations, infos, strict=True)]
+        if self.high is None:  # a goal-free low level: it ignores the goal, which is zeros
+            return [np.zeros((self.low.config.num_keypoints, 3), dtype=np.float32) for _ in states]
+        rows = len(generators)
+
+        def stacked(key: str) -> Tensor:
+            return _pad_rows(torch.as_tensor(np.stack([obs[key] for obs in observations])), rows)
+
+        goals = self.high.predict(stacked("pointcloud"), stacked("point_labels"), stacked("hand_kp"),
+                                  mode=self.subgoal_mode, generator=generators)[:len(states)].numpy()
+        return [state.filter.update(goal) if state.filter is not None else goal
+                for state, goal in zip(states, goals, strict=True)]
+
+    def _oracle_subgoal(self, state: EpisodeState, obs: dict[str, np.ndarray],
+                        info: dict[str, Any] | None) -> np.ndarray:
+        oracle = state.oracle
+        assert oracle is not None
+        hand = obs["hand_kp"]
+        if self.oracle_rule == "stage":
+            if info is not None and "stage" in info:  # the task already moved on: so does the oracle
+                state.oracle_index = max(state.oracle_index, min(int(info["stage"]), len(oracle) - 1))
+            while (state.oracle_index < len(oracle) - 1 and np.linalg.norm(
+                    hand - oracle[state.oracle_index], axis=-1).mean() < self.oracle_threshold):
+                state.oracle_index += 1
+        else:  # reach: the end-effector (palm keypoint, index 0) at the current sub-goal's
+            while (state.oracle_index < len(oracle) - 1 and np.linalg.norm(
+                    hand[0] - oracle[state.oracle_index][0]) < self.oracle_threshold):
+                state.oracle_index += 1
+        return oracle[state.oracle_index]

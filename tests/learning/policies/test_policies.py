@@ -189,13 +189,17 @@ def test_oracle_sub_goals_follow_the_hand_and_the_task_stage():
     low = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(preset="laptop"))
     oracle = np.stack([np.full((16, 3), v) for v in (0.0, 1.0, 2.0)])
     policy = HierarchicalPolicy(low, oracle=oracle, oracle_threshold=0.03, oracle_rule="stage")
+
+    def subgoal(obs, info):
+        return policy._oracle_subgoal(policy.state, obs, info)
+
     far = {"hand_kp": np.full((16, 3), 5.0)}
-    assert policy._subgoal(far, {"stage": 0})[0, 0] == 0.0  # not there yet: keep the first sub-goal
-    assert policy._subgoal({"hand_kp": np.full((16, 3), 0.01)}, {"stage": 0})[0, 0] == 1.0  # reached it
-    assert policy._subgoal(far, {"stage": 2})[0, 0] == 2.0  # the task moved on: so does the oracle
-    assert policy._subgoal(far, {"stage": 1})[0, 0] == 2.0  # never back
+    assert subgoal(far, {"stage": 0})[0, 0] == 0.0  # not there yet: keep the first sub-goal
+    assert subgoal({"hand_kp": np.full((16, 3), 0.01)}, {"stage": 0})[0, 0] == 1.0  # reached it
+    assert subgoal(far, {"stage": 2})[0, 0] == 2.0  # the task moved on: so does the oracle
+    assert subgoal(far, {"stage": 1})[0, 0] == 2.0  # never back
     policy.reset()
-    assert policy._subgoal(far, None)[0, 0] == 0.0
+    assert subgoal(far, None)[0, 0] == 0.0
 
 
 def test_execute_steps_replans_after_k_actions_of_each_chunk():
@@ -244,9 +248,12 @@ def test_the_papers_oracle_rule_follows_the_end_effector_only():
     low = GoalDiffusionPolicy(GoalDiffusionPolicyConfig(preset="laptop"))
     oracle = np.stack([np.full((16, 3), v) for v in (0.0, 1.0, 2.0)])
     policy = HierarchicalPolicy(low, oracle=oracle)  # "reach", 2 cm on the palm keypoint
+
+    def subgoal(obs, info):
+        return policy._oracle_subgoal(policy.state, obs, info)
     far = np.full((16, 3), 5.0)
-    assert policy._subgoal({"hand_kp": far}, {"stage": 2})[0, 0] == 0.0  # the task's stage is not read
+    assert subgoal({"hand_kp": far}, {"stage": 2})[0, 0] == 0.0  # the task's stage is not read
     palm_there = far.copy()
     palm_there[0] = (0.015, 0.0, 0.0)  # the end-effector within 2 cm, the fingers elsewhere
-    assert policy._subgoal({"hand_kp": palm_there}, None)[0, 0] == 1.0
-    assert policy._subgoal({"hand_kp": far}, None)[0, 0] == 1.0  # never back
+    assert subgoal({"hand_kp": palm_there}, None)[0, 0] == 1.0
+    assert subgoal({"hand_kp": far}, None)[0, 0] == 1.0  # never back

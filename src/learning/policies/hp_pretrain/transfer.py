@@ -9,28 +9,19 @@ Shadow grasps') or the pretraining run's (``"pretrain"``). The EMA weights are l
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from dexcraft_pb.errors import DexcraftError
-from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint
+from learning.checkpoints import checkpoint_meta, checkpoint_path, file_digest, load_checkpoint
 from learning.init_options import DEFAULT_NORMALIZER, DEFAULT_TRANSFER, NORMALIZERS, TRANSFERS
 from learning.policies.hp_pretrain.low import CanonicalDiffusionConfig, CanonicalDiffusionPolicy
 
 # state_dict prefixes each choice loads
 _TRANSFER_PREFIXES = {"full": ("net.",), "encoder": ("net.encoder.",)}
 _NORMALIZER_PREFIXES = ("action_norm.", "state_norm.")
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def pretrained_weights(run: str | Path, config: CanonicalDiffusionConfig) -> tuple[dict[str, torch.Tensor], dict]:
@@ -52,7 +43,7 @@ def pretrained_weights(run: str | Path, config: CanonicalDiffusionConfig) -> tup
         raise DexcraftError(f"--init-from {run}: another architecture (differs in {', '.join(differ)}; "
                             f"pretrained with --config {source.preset}, this run uses --config {config.preset})")
     use_ema = bool(state.get("ema"))
-    record = {"run": str(run), "checkpoint": str(path), "checkpoint_sha256": file_sha256(path),
+    record = {"run": str(run), "checkpoint": str(path), "checkpoint_sha256": file_digest(path),
               "step": int(state["step"]), "weights": "ema" if use_ema else "model",
               "source_task": meta.get("task"), "source_hand": saved.get("hand")}
     return (state["ema"] if use_ema else state["model"]), record
