@@ -27,30 +27,35 @@ from learning.policies.dense_gmm import SubgoalPolicyConfig
 from learning.policies.goal_diffusion import GoalDiffusionPolicyConfig
 
 
-def _method_levels(method: str) -> set[str]:
-    """The levels of ``method`` these benchmarks can time (high: the dense GMM, low: the goal diffusion)."""
+def _method_levels(method: str) -> tuple[set[str], int]:
+    """The levels of ``method`` these benchmarks can time (high: the dense GMM, low: the goal diffusion, or
+    subclasses of them) and the number of hand keypoints they are built for (16; 5 for ``hp_cond5``)."""
+    from learning.policies.dense_gmm import SubgoalPolicy
+    from learning.policies.goal_diffusion import GoalDiffusionPolicy
     from learning.policies.registry import get_method
 
-    kinds = {cls.kind for cls in get_method(method).levels.values()}
-    unknown = kinds - {"high", "low"}
+    timed = {"high": SubgoalPolicy, "low": GoalDiffusionPolicy}
+    levels = get_method(method).levels
+    unknown = sorted(name for name, cls in levels.items() if not issubclass(cls, timed.get(name, ())))
     if unknown:
-        raise DexcraftError(f"method {method!r}: no benchmark for its {', '.join(sorted(unknown))} level")
-    return kinds
+        raise DexcraftError(f"method {method!r}: no benchmark for its {', '.join(unknown)} level")
+    return set(levels), (levels.get("low") or levels["high"]).config_class().num_keypoints
 
 
 def bench_policy(preset: str = "laptop", repeats: int = 10, method: str = "hp_scratch") -> dict[str, Any]:
     """One-core latency of ``method``'s levels: a high-level call, a low-level call (DDIM 10) and one action chunk
     (every level of the method once)."""
-    levels = _method_levels(method)
-    high_cfg = SubgoalPolicyConfig(preset=preset)
-    low_cfg = GoalDiffusionPolicyConfig(preset=preset)
-    figures: dict[str, Any] = {"method": method, "config": preset}
+    levels, keypoints = _method_levels(method)
+    high_cfg = SubgoalPolicyConfig(preset=preset, num_keypoints=keypoints)
+    low_cfg = GoalDiffusionPolicyConfig(preset=preset, num_keypoints=keypoints)
+    figures: dict[str, Any] = {"method": method, "config": preset, "num_keypoints": keypoints}
     chunk = 0.0
     if "high" in levels:
         # The backbone benchmark feeds 2 one-hot channels; the policy's third (keypoint) channel costs nothing.
         # Both levels see the preset's scene-point subset, as the policies do (0: the whole 1024-point cloud).
         high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=1,
-                                repeats=repeats, num_scene=high_cfg.scene_points or N_POINTS)
+                                repeats=repeats, num_scene=high_cfg.scene_points or N_POINTS,
+                                num_keypoints=keypoints)
         figures.update(high_ms=round(high["ms_per_forward"], 2), high_params=high["params"])
         chunk += high["ms_per_forward"]
     low = bench_low_level(low_cfg.network, threads=1, repeats=repeats, num_points=low_cfg.scene_points or N_POINTS)
@@ -69,21 +74,22 @@ def bench_train(preset: str = "laptop", low_batch_size: int | None = None, high_
     The default batch sizes (None) are the preset's, those `dexcraft train` uses, so the figures match a real
     training run; the optimiser is the one the trainer builds for the preset.
     """
-    levels = _method_levels(method)
-    low_cfg = GoalDiffusionPolicyConfig(preset=preset)
-    high_cfg = SubgoalPolicyConfig(preset=preset)
+    levels, keypoints = _method_levels(method)
+    low_cfg = GoalDiffusionPolicyConfig(preset=preset, num_keypoints=keypoints)
+    high_cfg = SubgoalPolicyConfig(preset=preset, num_keypoints=keypoints)
     low_batch_size = low_batch_size or low_cfg.training.batch_size
     low = bench_low_level(low_cfg.network, threads=threads, repeats=2, train_batch_size=low_batch_size,
                           train_repeats=repeats, num_points=low_cfg.scene_points or N_POINTS,
                           training=low_cfg.training)
-    figures: dict[str, Any] = {"method": method, "config": preset, "batch_size": low_batch_size,
+    figures: dict[str, Any] = {"method": method, "config": preset, "num_keypoints": keypoints,
+                               "batch_size": low_batch_size,
                                "samples_per_s": round(low["train_samples_per_s"], 1),
                                "low_samples_per_s": round(low["train_samples_per_s"], 1)}
     if "high" in levels:
         high_batch = high_batch_size or high_cfg.training.batch_size
         high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=threads,
                                 repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or N_POINTS,
-                                training=high_cfg.training)
+                                num_keypoints=keypoints, training=high_cfg.training)
         figures.update(high_samples_per_s=round(high[f"train_samples_per_s_b{high_batch}"], 1),
                        high_batch_size=high_batch)
     figures.update(threads=threads, machine=machine_info())

@@ -21,6 +21,7 @@ METHOD_PACKAGES: dict[str, str] = {
     "hp_pretrain": "learning.policies.hp_pretrain",
     "oracle": "learning.policies.oracle",
     "dp3": "learning.policies.dp3",
+    "hp_cond5": "learning.policies.hp_cond5",
 }
 DEFAULT_METHOD = "hp_scratch"
 
