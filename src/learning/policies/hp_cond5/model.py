@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,7 @@ from learning.data.keys import HIGH_FRAME_KEYS, QPOS
 from learning.data.windows import DemoWindows
 from learning.policies.dense_gmm import SubgoalPolicy
 from learning.policies.goal_diffusion import GoalDiffusionPolicy
-from learning.policies.hierarchical import HierarchicalPolicy
+from learning.policies.hierarchical import EpisodeState, HierarchicalPolicy
 from learning.policies.hp_cond5.config import Cond5DiffusionConfig, Cond5SubgoalConfig
 from learning.policies.registry import ActOptions
 
@@ -56,6 +57,18 @@ class Cond5Policy:
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
         return self.inner.act(cond5_observation(obs, self.keypoints), info)
+
+    @property
+    def execute_steps(self) -> int:
+        return self.inner.execute_steps
+
+    def new_episode(self, episode_seed: int | None = None) -> EpisodeState:
+        return self.inner.new_episode(episode_seed)
+
+    def act_batch(self, states: Sequence[EpisodeState], observations: Sequence[dict[str, np.ndarray]],
+                  infos: Sequence[dict[str, Any] | None], rows: int | None = None) -> list[np.ndarray]:
+        """``HierarchicalPolicy.act_batch`` on the 5-keypoint observations (batched evaluation)."""
+        return self.inner.act_batch(states, [cond5_observation(o, self.keypoints) for o in observations], infos, rows)
 
 
 class Cond5Factory:
