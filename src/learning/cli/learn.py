@@ -151,6 +151,24 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_eval(args: argparse.Namespace) -> int:
+    from learning.bench_eval import bench_eval
+    from learning.policies.registry import DEFAULT_METHOD
+
+    if args.run is None and args.method != DEFAULT_METHOD:
+        raise DexcraftError("--method applies to a given --run; without one the bench builds an hp_scratch run")
+    figures = bench_eval(args.task, args.run, args.method, args.episodes, args.max_steps, args.batch_envs,
+                         args.workers)
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        for s in figures["settings"]:
+            print(f"{args.task}: --batch-envs {s['batch_envs']}: {s['episodes_per_min']} episodes/min "
+                  f"({s['env_steps_per_s']} env steps/s, {args.workers} worker(s))")
+        print(f"speed-up {figures['speedup']}x")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from learning.report.cells import read_cells
     from learning.report.tables import table1_markdown, write_report

@@ -277,6 +277,18 @@ def build_parser() -> Parser:
     train_b.add_argument("--threads", type=positive, default=1)
     _json_flag(train_b)
     train_b.set_defaults(func=learn.cmd_bench_train)
+    eval_b = bench.add_parser("eval", help="evaluation episodes per minute, one by one and batched (--batch-envs)")
+    eval_b.add_argument("--task", type=task_name, default="pliers", help="default: %(default)s")
+    eval_b.add_argument("--run", help="a trained run (default: a two-step run of the method built on the spot)")
+    eval_b.add_argument("--method", choices=method_names(), default=DEFAULT_METHOD,
+                        help="the method of --run (default: %(default)s)")
+    eval_b.add_argument("--episodes", type=positive, default=8, help="episodes per setting (default: %(default)s)")
+    eval_b.add_argument("--max-steps", type=positive, default=120, help="episode length cap (default: %(default)s)")
+    eval_b.add_argument("--batch-envs", type=positive, nargs="+", default=[1, 8], metavar="N",
+                        help="settings to time (default: 1 8)")
+    eval_b.add_argument("--workers", type=positive, default=1, help="worker processes (default: %(default)s)")
+    _json_flag(eval_b)
+    eval_b.set_defaults(func=learn.cmd_bench_eval)
 
     from learning.cli.pretrain import add_pretrain_data_parser  # pretrain-data generate|stats|inspect
 
