@@ -1,7 +1,8 @@
 """Learning benchmarks behind ``dexcraft bench policy|train`` (figures, never CI assertions).
 
 The policy benchmarks time the networks on random inputs of the real shapes, with the optimiser the trainer
-builds for the preset (``learning.optim``), so a figure here is what a training run gets.
+builds for the preset (``learning.optim``), so a figure here is what a training run gets. On CUDA every timed
+call waits for the GPU (``torch.cuda.synchronize``) before its clock stops.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import statistics
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
@@ -18,6 +19,7 @@ from torch import Tensor
 from dexcraft_pb.benchmarks import machine_info, median_ms
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.keys import N_POINTS
+from learning.device import autocast, backward_step, check_amp, grad_scaler, synchronize
 from learning.modules.dense_gmm import DenseGMMHead, DenseGMMNet
 from learning.modules.diffusion import GoalConditionedDiffusion, GoalDiffusionConfig
 from learning.modules.pointnet2 import PointNet2Config, PointNet2MSG
@@ -38,10 +40,22 @@ def _method_levels(method: str) -> set[str]:
     return kinds
 
 
-def bench_policy(preset: str = "laptop", repeats: int = 10, method: str = "hp_scratch") -> dict[str, Any]:
-    """One-core latency of ``method``'s levels: a high-level call, a low-level call (DDIM 10) and one action chunk
-    (every level of the method once)."""
+def _synced(fn: Callable[[], object], device: torch.device) -> Callable[[], None]:
+    """``fn`` and a wait for the device, so a timer around it measures the GPU's work too."""
+
+    def run() -> None:
+        fn()
+        synchronize(device)
+
+    return run
+
+
+def bench_policy(preset: str = "laptop", repeats: int = 10, method: str = "hp_scratch",
+                 device: str | torch.device = "cpu") -> dict[str, Any]:
+    """One-core latency of ``method``'s levels on ``device``: a high-level call, a low-level call (DDIM 10) and
+    one action chunk (every level of the method once)."""
     levels = _method_levels(method)
+    device = torch.device(device)
     high_cfg = SubgoalPolicyConfig(preset=preset)
     low_cfg = GoalDiffusionPolicyConfig(preset=preset)
     figures: dict[str, Any] = {"method": method, "config": preset}
@@ -50,40 +64,46 @@ def bench_policy(preset: str = "laptop", repeats: int = 10, method: str = "hp_sc
         # The backbone benchmark feeds 2 one-hot channels; the policy's third (keypoint) channel costs nothing.
         # Both levels see the preset's scene-point subset, as the policies do (0: the whole 1024-point cloud).
         high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=1,
-                                repeats=repeats, num_scene=high_cfg.scene_points or N_POINTS)
+                                repeats=repeats, num_scene=high_cfg.scene_points or N_POINTS, device=device)
         figures.update(high_ms=round(high["ms_per_forward"], 2), high_params=high["params"])
         chunk += high["ms_per_forward"]
-    low = bench_low_level(low_cfg.network, threads=1, repeats=repeats, num_points=low_cfg.scene_points or N_POINTS)
+    low = bench_low_level(low_cfg.network, threads=1, repeats=repeats, num_points=low_cfg.scene_points or N_POINTS,
+                          device=device)
     n_action = low_cfg.network.n_action_steps
     chunk += low["chunk_ms"]
     figures.update(low_ms=round(low["chunk_ms"], 2), low_params=low["params"], chunk_ms=round(chunk, 2),
                    actions_per_chunk=n_action, policy_ms_per_step=round(chunk / n_action, 2),
-                   machine={**machine_info(), "torch_threads": 1})
+                   device=str(device), machine={**machine_info(), "torch_threads": 1})
     return figures
 
 
 def bench_train(preset: str = "laptop", low_batch_size: int | None = None, high_batch_size: int | None = None,
-                repeats: int = 5, threads: int = 1, method: str = "hp_scratch") -> dict[str, Any]:
-    """Training throughput (samples/s) of ``method``'s levels on random inputs (``samples_per_s``: the low level).
+                repeats: int = 5, threads: int = 1, method: str = "hp_scratch", device: str | torch.device = "cpu",
+                amp: str = "off") -> dict[str, Any]:
+    """Training throughput (samples/s) of ``method``'s levels on random inputs (``samples_per_s``: the low level),
+    on ``device`` with ``amp`` mixed precision (``learning.device``).
 
     The default batch sizes (None) are the preset's, those `dexcraft train` uses, so the figures match a real
     training run; the optimiser is the one the trainer builds for the preset.
     """
     levels = _method_levels(method)
+    device = torch.device(device)
+    check_amp(amp, device)
     low_cfg = GoalDiffusionPolicyConfig(preset=preset)
     high_cfg = SubgoalPolicyConfig(preset=preset)
     low_batch_size = low_batch_size or low_cfg.training.batch_size
     low = bench_low_level(low_cfg.network, threads=threads, repeats=2, train_batch_size=low_batch_size,
                           train_repeats=repeats, num_points=low_cfg.scene_points or N_POINTS,
-                          training=low_cfg.training)
-    figures: dict[str, Any] = {"method": method, "config": preset, "batch_size": low_batch_size,
+                          training=low_cfg.training, device=device, amp=amp)
+    figures: dict[str, Any] = {"method": method, "config": preset, "device": str(device), "amp": amp,
+                               "batch_size": low_batch_size,
                                "samples_per_s": round(low["train_samples_per_s"], 1),
                                "low_samples_per_s": round(low["train_samples_per_s"], 1)}
     if "high" in levels:
         high_batch = high_batch_size or high_cfg.training.batch_size
         high = bench_high_level(dataclasses.replace(high_cfg.backbone, in_features=2), batch=1, threads=threads,
                                 repeats=2, train_batches=(high_batch,), num_scene=high_cfg.scene_points or N_POINTS,
-                                training=high_cfg.training)
+                                training=high_cfg.training, device=device, amp=amp)
         figures.update(high_samples_per_s=round(high[f"train_samples_per_s_b{high_batch}"], 1),
                        high_batch_size=high_batch)
     figures.update(threads=threads, machine=machine_info())
@@ -116,8 +136,10 @@ def bench_low_level(
     train_repeats: int = 5,
     seed: int = 0,
     training: TrainConfig | None = None,
+    device: torch.device | None = None,
+    amp: str = "off",
 ) -> dict[str, float]:
-    """Time one low-level policy call on this CPU (medians over ``repeats``, after warm-up).
+    """Time one low-level policy call on ``device`` (the CPU by default; medians over ``repeats``, after warm-up).
 
     Args:
         config: network to build (random weights).
@@ -128,45 +150,52 @@ def bench_low_level(
         train_repeats: timed training steps.
         seed: seed of the weights and inputs.
         training: the optimiser settings to time (the ones ``dexcraft train`` uses for the preset).
+        device: where the network and inputs are (random numbers are drawn on the CPU, as in training).
+        amp: mixed precision of the timed training steps (``learning.device.autocast``; CUDA only).
 
     Returns:
         ``params`` (total), ``encoder_params``, ``unet_params``, ``encoder_ms`` (batch 1, To steps),
         ``unet_ms`` (one denoising pass, condition term precomputed), ``chunk_ms`` (encoder once + all DDIM
         steps, batch 1), ``threads``, and with training ``train_step_ms`` and ``train_samples_per_s``.
     """
+    device = torch.device(device or "cpu")
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        with torch.random.fork_rng():  # seeded weights without disturbing the caller's global RNG
+        with torch.random.fork_rng(devices=[]):  # seeded weights without disturbing the caller's global RNG
             torch.manual_seed(seed)
-            model = GoalConditionedDiffusion(config).eval()
-        obs = _synthetic_batch(config, 1, num_points, seed)
+            model = GoalConditionedDiffusion(config).eval().to(device)
+        obs = {k: v.to(device) for k, v in _synthetic_batch(config, 1, num_points, seed).items()}
         gen = torch.Generator().manual_seed(seed)
         with torch.no_grad():
             cond_film = model.unet.condition_film(model.encode(**obs))
-            x = torch.randn(1, config.horizon, config.action_dim)
-            t = torch.tensor([config.num_train_timesteps - 1])
+            x = torch.randn(1, config.horizon, config.action_dim).to(device)
+            t = torch.tensor([config.num_train_timesteps - 1], device=device)
             result: dict[str, float] = {
                 "params": float(sum(p.numel() for p in model.parameters())),
                 "encoder_params": float(sum(p.numel() for p in model.encoder.parameters())),
                 "unet_params": float(sum(p.numel() for p in model.unet.parameters())),
                 "threads": float(threads),
-                "encoder_ms": median_ms(lambda: model.encode(**obs), repeats, 2),
-                "unet_ms": median_ms(lambda: model.unet.denoise(x, t, cond_film), repeats, 2),
-                "chunk_ms": median_ms(lambda: model.sample_actions(**obs, generator=gen), repeats, 2),
+                "encoder_ms": median_ms(_synced(lambda: model.encode(**obs), device), repeats, 2),
+                "unet_ms": median_ms(_synced(lambda: model.unet.denoise(x, t, cond_film), device), repeats, 2),
+                "chunk_ms": median_ms(_synced(lambda: model.sample_actions(**obs, generator=gen), device), repeats, 2),
             }
         if train_batch_size > 0:
             model.train()
-            batch = _synthetic_batch(config, train_batch_size, num_points, seed + 1)
+            synthetic = _synthetic_batch(config, train_batch_size, num_points, seed + 1)
+            batch = {k: v.to(device) for k, v in synthetic.items()}
             action = torch.rand(train_batch_size, config.horizon, config.action_dim, generator=gen) * 2 - 1
+            action = action.to(device)
             optimizer = make_optimizer(model, training or TrainConfig())
+            scaler = grad_scaler(device, amp)
 
             def train_step() -> None:
                 optimizer.zero_grad(set_to_none=True)
-                model.compute_loss(action, **batch, generator=gen).backward()
-                optimizer.step()
+                with autocast(device, amp):
+                    loss = model.compute_loss(action, **batch, generator=gen)
+                backward_step(loss, model, optimizer, scaler)
 
-            step_ms = median_ms(train_step, train_repeats, 1)
+            step_ms = median_ms(_synced(train_step, device), train_repeats, 1)
             result["train_step_ms"] = step_ms
             result["train_samples_per_s"] = train_batch_size / (step_ms / 1e3)
         return result
@@ -194,6 +223,8 @@ def bench_high_level(
     repeats: int = 10,
     train_batches: Sequence[int] = (),
     training: TrainConfig | None = None,
+    device: torch.device | None = None,
+    amp: str = "off",
 ) -> dict[str, float]:
     """Time the high-level network (backbone + dense GMM head) on random 1024 + 16 point inputs.
 
@@ -206,20 +237,23 @@ def bench_high_level(
         train_batches: optional batch sizes for which to time a full training step (forward, GMM loss over the
             paper's five sigmas, backward, AdamW step).
         training: the optimiser settings to time (the ones ``dexcraft train`` uses for the preset).
+        device: where the network and inputs are (the CPU by default).
+        amp: mixed precision of the timed training steps (``learning.device.autocast``; CUDA only).
 
     Returns:
         ``{"ms_per_forward", "params", "batch", "threads", "num_points"}`` plus, per training batch size b,
         ``"train_samples_per_s_b{b}"``.
     """
+    device = torch.device(device or "cpu")
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
             torch.manual_seed(0)
             gen = torch.Generator().manual_seed(0)
-            net = DenseGMMNet(PointNet2MSG(config), DenseGMMHead(config.out_dim, num_keypoints))
+            net = DenseGMMNet(PointNet2MSG(config), DenseGMMHead(config.out_dim, num_keypoints)).to(device)
             params = sum(p.numel() for p in net.parameters())
-            xyz, labels = _toy_high_level_input(batch, num_scene, num_keypoints, gen)
+            xyz, labels = (t.to(device) for t in _toy_high_level_input(batch, num_scene, num_keypoints, gen))
             net.eval()
             times = []
             with torch.no_grad():
@@ -227,6 +261,7 @@ def bench_high_level(
                 for _ in range(repeats):
                     t0 = time.perf_counter()
                     net(xyz, labels)
+                    synchronize(device)
                     times.append(time.perf_counter() - t0)
             out = {
                 "ms_per_forward": 1e3 * statistics.median(times),
@@ -237,17 +272,19 @@ def bench_high_level(
             }
             net.train()
             opt = make_optimizer(net, training or TrainConfig())
+            scaler = grad_scaler(device, amp)
             for b in train_batches:
-                xyz_t, labels_t = _toy_high_level_input(b, num_scene, num_keypoints, gen)
-                target = torch.rand(b, num_keypoints, 3, generator=gen) * 0.3
+                xyz_t, labels_t = (t.to(device) for t in _toy_high_level_input(b, num_scene, num_keypoints, gen))
+                target = (torch.rand(b, num_keypoints, 3, generator=gen) * 0.3).to(device)
                 step_times = []
                 for i in range(max(2, repeats // 3) + 1):
                     t0 = time.perf_counter()
-                    means, logits = net(xyz_t, labels_t)
-                    loss = high_level_gmm_loss(means, logits, target)
+                    with autocast(device, amp):
+                        means, logits = net(xyz_t, labels_t)
+                        loss = high_level_gmm_loss(means, logits, target)
                     opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
+                    backward_step(loss, net, opt, scaler)
+                    synchronize(device)
                     if i > 0:  # first step is warm-up (allocator, AdamW state)
                         step_times.append(time.perf_counter() - t0)
                 out[f"train_samples_per_s_b{b}"] = b / statistics.median(step_times)

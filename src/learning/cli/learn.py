@@ -8,6 +8,7 @@ from pathlib import Path
 
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.io import check_output_dir
+from learning.device import check_amp, resolve_device
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -16,6 +17,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from learning.train.run import train_level
 
     check_output_dir(args.out)
+    device = resolve_device(args.device)
+    check_amp(args.amp, device)
     torch.set_num_threads(args.threads)
     overrides = {"scene_points": args.scene_points, "object_share": args.object_share,
                  "goal_noise": args.goal_noise, "goal_rotation_noise_deg": args.goal_rotation_noise,
@@ -23,7 +26,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                  "mask_unused_slots": True if args.mask_unused_slots else None}
     summary = train_level(args.task, args.demos, args.out, args.level, method=args.method, preset=args.config,
                           steps=args.steps, batch_size=args.batch_size, seed=args.seed, progress=not args.json,
-                          overrides=overrides, init_from=_init_from(args))
+                          overrides=overrides, init_from=_init_from(args), device=device, amp=args.amp)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -50,6 +53,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from learning.policies.registry import DEFAULT_METHOD, ActOptions, get_method
 
     run = Path(args.run)
+    device = resolve_device(args.device)
     # an oracle run gets its own default folder, so it never overwrites the policy's own evaluation
     out = Path(args.out) if args.out else run / f"eval_{args.task}{'_oracle' if args.oracle else ''}"
     check_output_dir(out)
@@ -66,7 +70,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
             raise DexcraftError(f"--execute-steps {args.execute_steps}: the low level executes at most "
                                 f"n_action = {n_action} actions per chunk")
     options = ActOptions(seed=args.seed, subgoal_filter=args.subgoal_filter, subgoal_mode=args.subgoal == "mode",
-                         execute_steps=args.execute_steps, demos=args.oracle, oracle_rule=args.oracle_rule)
+                         execute_steps=args.execute_steps, demos=args.oracle, oracle_rule=args.oracle_rule,
+                         device=str(device))
     factory = method.actor(str(run), args.task, options)
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
@@ -121,28 +126,32 @@ def cmd_eval_subgoals(args: argparse.Namespace) -> int:
 def cmd_bench_policy(args: argparse.Namespace) -> int:
     from learning.bench import bench_policy
 
-    figures = bench_policy(args.config, repeats=args.repeats, method=args.method)
+    device = resolve_device(args.device)
+    figures = bench_policy(args.config, repeats=args.repeats, method=args.method, device=device)
     if args.json:
         print(json.dumps(figures))
     else:
         high = f"high level {figures['high_ms']} ms, " if "high_ms" in figures else ""
         print(f"{args.method} ({args.config}): {high}low level (DDIM 10) {figures['low_ms']} ms, "
-              f"chunk of {figures['actions_per_chunk']} actions {figures['chunk_ms']} ms on one core")
+              f"chunk of {figures['actions_per_chunk']} actions {figures['chunk_ms']} ms on one core"
+              + ("" if device.type == "cpu" else f" and {device}"))
     return 0
 
 
 def cmd_bench_train(args: argparse.Namespace) -> int:
     from learning.bench import bench_train
 
+    device = resolve_device(args.device)
     figures = bench_train(args.config, low_batch_size=args.batch_size, high_batch_size=args.high_batch_size,
-                          threads=args.threads, method=args.method)
+                          threads=args.threads, method=args.method, device=device, amp=args.amp)
     if args.json:
         print(json.dumps(figures))
     else:
         high = (f", high level {figures['high_samples_per_s']} samples/s (batch {figures['high_batch_size']})"
                 if "high_samples_per_s" in figures else "")
         print(f"{args.method} ({args.config}): low level {figures['low_samples_per_s']} samples/s "
-              f"(batch {figures['batch_size']}){high}, {args.threads} thread(s)")
+              f"(batch {figures['batch_size']}){high}, {args.threads} thread(s), {device}"
+              + ("" if args.amp == "off" else f", amp {args.amp}"))
     return 0
 
 

@@ -18,6 +18,7 @@ from dexcraft_pb.keys import STAGE_NAMES, Stage
 from learning.cli import learn, sim
 from learning.cli.argtypes import TASK_NAMES, count, non_negative, positive, scene_points, seed, share, task_name
 from learning.cli.quickstart import cmd_quickstart
+from learning.device import add_device_flags
 from learning.policies.registry import DEFAULT_METHOD, method_names
 
 
@@ -173,6 +174,7 @@ def build_parser() -> Parser:
                             "lost among hand points (default: 0, a uniform subset)")
     train.add_argument("--seed", type=seed, default=0, help="seed of weights, batches and noise (default: %(default)s)")
     train.add_argument("--threads", type=positive, default=2, help="torch threads (default: %(default)s)")
+    add_device_flags(train, amp=True)
     _add_init_flags(train)
     _json_flag(train)
     train.set_defaults(func=learn.cmd_train)
@@ -202,6 +204,7 @@ def build_parser() -> Parser:
     evaluate.add_argument("--videos", type=count, default=2, help="GIFs of the first episodes (default: 2)")
     evaluate.add_argument("--out", help="output folder (default: RUN/eval_TASK, RUN/eval_TASK_oracle with --oracle)")
     evaluate.add_argument("--max-steps", type=positive, help="episode length (default: the task's)")
+    add_device_flags(evaluate)  # the policy's networks inside each (CPU) worker process
     _json_flag(evaluate)
     evaluate.set_defaults(func=learn.cmd_eval)
 
@@ -260,6 +263,7 @@ def build_parser() -> Parser:
                         help="the method whose levels to time (default: %(default)s)")
     policy.add_argument("--config", choices=("laptop", "paper"), default="laptop")
     policy.add_argument("--repeats", type=positive, default=10)
+    add_device_flags(policy)
     _json_flag(policy)
     policy.set_defaults(func=learn.cmd_bench_policy)
     train_b = bench.add_parser("train", help="training samples per second of both levels")
@@ -271,6 +275,7 @@ def build_parser() -> Parser:
     train_b.add_argument("--high-batch-size", type=positive,
                          help="high-level batch (default: the preset's, as in training; laptop 16)")
     train_b.add_argument("--threads", type=positive, default=1)
+    add_device_flags(train_b, amp=True)
     _json_flag(train_b)
     train_b.set_defaults(func=learn.cmd_bench_train)
 

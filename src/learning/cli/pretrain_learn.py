@@ -12,6 +12,8 @@ import json
 from collections.abc import Callable
 from typing import Any
 
+from learning.device import add_device_flags, check_amp, resolve_device
+
 
 def add_pretrain_parsers(sub: Any, positive: Callable[[str], int],
                          json_flag: Callable[[argparse.ArgumentParser], None]) -> None:
@@ -28,6 +30,7 @@ def add_pretrain_parsers(sub: Any, positive: Callable[[str], int],
     pre.add_argument("--batch-size", type=positive, help="windows per step (default: the --config preset's)")
     pre.add_argument("--seed", type=int, default=0, help="seed of weights, batches and noise (default: %(default)s)")
     pre.add_argument("--threads", type=positive, default=2, help="torch threads (default: %(default)s)")
+    add_device_flags(pre, amp=True)
     json_flag(pre)
     pre.set_defaults(func=cmd_pretrain)
 
@@ -40,6 +43,7 @@ def add_pretrain_parsers(sub: Any, positive: Callable[[str], int],
     ev.add_argument("--seed", type=int, default=0, help="seed of the scene order and the sampling")
     ev.add_argument("--max-steps", type=positive, help="steps per episode (default: 1.25 x the recorded length)")
     ev.add_argument("--out", help="output folder (default: RUN/eval_pretrain)")
+    add_device_flags(ev)
     json_flag(ev)
     ev.set_defaults(func=cmd_eval_pretrain)
 
@@ -49,9 +53,11 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
 
     from learning.train.pretrain import pretrain_low
 
+    device = resolve_device(args.device)
+    check_amp(args.amp, device)
     torch.set_num_threads(args.threads)
     summary = pretrain_low(args.data, args.out, preset=args.config, steps=args.steps, batch_size=args.batch_size,
-                           seed=args.seed, progress=not args.json)
+                           seed=args.seed, progress=not args.json, device=device, amp=args.amp)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -64,7 +70,7 @@ def cmd_eval_pretrain(args: argparse.Namespace) -> int:
     from learning.eval.pretrain_eval import evaluate_pretrain
 
     result = evaluate_pretrain(args.run, args.data, args.episodes, seed=args.seed, out=args.out,
-                               max_steps=args.max_steps)
+                               max_steps=args.max_steps, device=resolve_device(args.device))
     if args.json:
         print(json.dumps({k: v for k, v in result.items() if k != "per_episode"}))
     else:

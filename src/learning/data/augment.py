@@ -1,4 +1,9 @@
-"""Point-cloud input transforms shared by both policy levels: random point subsets and Gaussian jitter."""
+"""Point-cloud input transforms shared by both policy levels: random point subsets and Gaussian jitter.
+
+Their random numbers come from a CPU generator (torch's global one, or the one passed), wherever the points
+are, and move to the points' device: a GPU run draws what a CPU run draws, and resuming needs only the CPU
+generator's state.
+"""
 
 from __future__ import annotations
 
@@ -23,7 +28,7 @@ def random_point_subset(points: Tensor, labels: Tensor, keep: int, generator: to
         return points, labels
     if object_share > 0:
         return _object_share_subset(points, labels, keep, generator, object_share)
-    order = torch.rand(B, N, generator=generator).argsort(dim=1)[:, :keep]
+    order = torch.rand(B, N, generator=generator).argsort(dim=1)[:, :keep].to(points.device)
     index = order.view(B, *([1] * (points.dim() - 3)), keep, 1).expand(*points.shape[:-2], keep, 1)
     return (points.gather(-2, index.expand(*index.shape[:-1], points.shape[-1])),
             labels.gather(-2, index.expand(*index.shape[:-1], labels.shape[-1])))
@@ -35,7 +40,7 @@ def _object_share_subset(points: Tensor, labels: Tensor, keep: int, generator: t
     different points, so each frame picks its own object points)."""
     lead, N = points.shape[:-2], points.shape[-2]
     flat_points, flat_labels = points.reshape(-1, N, points.shape[-1]), labels.reshape(-1, N, labels.shape[-1])
-    key = torch.rand(flat_points.shape[0], N, generator=generator)
+    key = torch.rand(flat_points.shape[0], N, generator=generator).to(points.device)
     is_object = flat_labels[..., 0] > 0.5
     object_rank = key.masked_fill(~is_object, 2.0).argsort(dim=1).argsort(dim=1)  # 0, 1, ... over object points
     reserved = is_object & (object_rank < round(object_share * keep))
@@ -48,7 +53,7 @@ def _object_share_subset(points: Tensor, labels: Tensor, keep: int, generator: t
 
 def jitter(points: Tensor, std: float) -> Tensor:
     """Gaussian noise of ``std`` metres on every coordinate (training augmentation); ``std`` 0 is a no-op."""
-    return points + std * torch.randn_like(points) if std > 0 else points
+    return points + std * torch.randn_like(points, device="cpu").to(points.device) if std > 0 else points
 
 
 def perturb_keypoints(keypoints: Tensor, position_std: float, rotation_std_deg: float,
@@ -63,7 +68,7 @@ def perturb_keypoints(keypoints: Tensor, position_std: float, rotation_std_deg: 
     axis = torch.randn(B, 3, generator=generator)
     axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-9)
     angle = torch.randn(B, 1, generator=generator) * torch.deg2rad(torch.tensor(rotation_std_deg))
-    rotation = quaternion_to_matrix(axis_angle_to_quaternion(axis * angle)).to(keypoints.dtype)
+    rotation = quaternion_to_matrix(axis_angle_to_quaternion(axis * angle)).to(keypoints)
     centroid = keypoints.mean(dim=1, keepdim=True)
-    shift = torch.randn(B, 1, 3, generator=generator).to(keypoints.dtype) * position_std
+    shift = torch.randn(B, 1, 3, generator=generator).to(keypoints) * position_std
     return (keypoints - centroid) @ rotation.transpose(1, 2) + centroid + shift

@@ -100,9 +100,11 @@ def run_scene(dataset: PretrainDataset, index: int, policy: HierarchicalPolicy, 
 
 
 def evaluate_pretrain(run: str | Path, data: str | Path, episodes: int, seed: int = 0,
-                      out: str | Path | None = None, max_steps: int | None = None) -> dict[str, Any]:
+                      out: str | Path | None = None, max_steps: int | None = None,
+                      device: str | torch.device | None = None) -> dict[str, Any]:
     """Run ``episodes`` held-out scenes of ``data`` (a seeded order, repeated if the folder holds fewer) with
-    the pretrained low level of ``run``; writes ``OUT/eval_pretrain.json`` atomically and returns its content."""
+    the pretrained low level of ``run`` (its network on ``device``, the CPU by default); writes
+    ``OUT/eval_pretrain.json`` atomically and returns its content."""
     run = Path(run)
     path = checkpoint_path(run)
     if not path.is_file():
@@ -110,7 +112,7 @@ def evaluate_pretrain(run: str | Path, data: str | Path, episodes: int, seed: in
     meta = checkpoint_meta(load_checkpoint(path))
     if meta.get("policy_config", {}).get("hand") != "shadow":
         raise DexcraftError(f"{run}: not a pretraining run of the canonical low level (dexcraft pretrain)")
-    low = CanonicalDiffusionPolicy.from_run(run)
+    low = CanonicalDiffusionPolicy.from_run(run, device=device)
     dataset = PretrainDataset(data, pointcloud=False)
     if len(dataset) == 0:
         raise DexcraftError(f"{data}: holds no trajectories")

@@ -235,10 +235,9 @@ class GoalConditionedDiffusion(nn.Module):
             expected = f"[B, {self.config.horizon}, {self.config.action_dim}]"
             raise ValueError(f"action must be {expected}, got {tuple(action.shape)}")
         cond = self.encode(pointcloud, hand_kp, goal_hand_kp, state, point_features)
-        noise = torch.randn(action.shape, generator=generator, device=action.device, dtype=action.dtype)
-        steps = torch.randint(
-            0, self.config.num_train_timesteps, (B,), generator=generator, device=action.device
-        )
+        # drawn on the CPU generator wherever the network runs (``learning.device``), then moved
+        noise = torch.randn(action.shape, generator=generator, dtype=action.dtype).to(action.device)
+        steps = torch.randint(0, self.config.num_train_timesteps, (B,), generator=generator).to(action.device)
         noisy = self.noise_scheduler.add_noise(action, noise, steps)
         if self.config.prediction_type == "epsilon":
             target = noise
@@ -277,7 +276,8 @@ class GoalConditionedDiffusion(nn.Module):
             cond = self.encode(pointcloud, hand_kp, goal_hand_kp, state, point_features)
             B = cond.shape[0]
             shape = (B, self.config.horizon, self.config.action_dim)
-            x = torch.randn(shape, generator=generator, device=cond.device, dtype=cond.dtype)
+            # the caller's (CPU) generator draws the initial noise on any device: the same seed, the same noise
+            x = torch.randn(shape, generator=generator, dtype=cond.dtype).to(cond.device)
             self.sampler.set_timesteps(
                 num_inference_steps or self.config.num_inference_steps, device=cond.device
             )

@@ -5,7 +5,8 @@ paper) that:
 - declares which stored keys it reads (``required_keys``) and how its training batches are drawn from a demo set
   (``make_sampler``), and fits whatever it derives from the data (``prepare``: normalisers);
 - computes its training loss (``compute_loss(batch)``), which ``learning.train.trainer.train`` minimises;
-- loads itself from a run folder (``from_run``), checking that the run is one of its kind and task.
+- loads itself from a run folder (``from_run``), checking that the run is one of its kind and task, onto a
+  device; its inference methods take CPU tensors and hand back CPU tensors wherever it runs.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, ClassVar, Protocol, Self
 
+import torch
 from tensordict import TensorDict
 from torch import Tensor, nn
 
@@ -68,9 +70,16 @@ class PolicyModel(nn.Module):
     def compute_loss(self, batch: Any) -> Tensor:
         raise NotImplementedError
 
+    @property
+    def device(self) -> torch.device:
+        """Where the policy's weights are (inference moves its inputs there)."""
+        return next(self.parameters()).device
+
     @classmethod
-    def from_run(cls, run: str | Path, task: str | None = None, use_ema: bool = True) -> Self:
-        """The trained policy of a run folder (EMA weights where the run kept them), in eval mode."""
+    def from_run(cls, run: str | Path, task: str | None = None, use_ema: bool = True,
+                 device: str | torch.device | None = None) -> Self:
+        """The trained policy of a run folder (EMA weights where the run kept them), in eval mode, on ``device``
+        (None: the CPU). The checkpoint loads onto the CPU whatever device trained it."""
         state = load_checkpoint(checkpoint_path(run))
         meta = checkpoint_meta(state)
         if meta.get("kind") != cls.kind:
@@ -83,4 +92,4 @@ class PolicyModel(nn.Module):
             policy.load_state_dict(weights)
         except RuntimeError as err:
             raise DexcraftError(f"{run}: checkpoint does not match its config ({str(err).splitlines()[0]})") from None
-        return policy.eval()
+        return policy.to(device or "cpu").eval()

@@ -35,6 +35,8 @@ class ActOptions:
     execute_steps: actions executed per chunk (None: the low level's n_action).
     demos: a demo folder the method reads at rollout (the oracle's ground-truth sub-goals).
     oracle_rule: when the oracle moves to its next sub-goal (``learning.policies.hierarchical.ORACLE_RULES``).
+    device: where the networks run inside each (CPU) evaluation worker: ``"cpu"``, ``"cuda"``, ``"cuda:N"``
+        (resolved by ``learning.device.resolve_device``; workers are spawned, so each opens its own CUDA context).
     """
 
     seed: int = 0
@@ -43,6 +45,7 @@ class ActOptions:
     execute_steps: int | None = None
     demos: str | None = None
     oracle_rule: str = "reach"
+    device: str = "cpu"
 
 
 @dataclass(frozen=True)

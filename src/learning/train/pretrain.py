@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from dexcraft_pb.pretrain.folder import TASK_NAME
 from learning.data.canonical import PretrainWindows
 from learning.policies.hp_pretrain.low import CanonicalDiffusionConfig, CanonicalDiffusionPolicy
@@ -24,8 +26,10 @@ PRETRAIN_METHOD = "hp_pretrain"
 
 def pretrain_low(data: Sequence[str | Path], out: str | Path, preset: str = "laptop", steps: int | None = None,
                  batch_size: int | None = None, seed: int = 0, progress: bool = True, stop_after: int | None = None,
-                 overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Pretrain (or resume) the canonical low level on the G2D-Pretrain folders ``data`` into ``out``."""
+                 overrides: dict[str, Any] | None = None, device: str | torch.device = "cpu",
+                 amp: str = "off") -> dict[str, Any]:
+    """Pretrain (or resume) the canonical low level on the G2D-Pretrain folders ``data`` into ``out`` (on
+    ``device``, in ``amp`` precision: ``learning.train.trainer.train``)."""
     seed_everything(seed)  # the weights below are drawn from this seed
     config: CanonicalDiffusionConfig = level_config(CanonicalDiffusionPolicy, preset,
                                                     {**(overrides or {}), "hand": "shadow"})
@@ -42,7 +46,7 @@ def pretrain_low(data: Sequence[str | Path], out: str | Path, preset: str = "lap
                 "num_frames": sampler.num_frames, "policy_config": config.to_dict(),
                 "batch_size": training.batch_size}
         summary = train(policy, sampler.sample, training, out, run_meta=meta, progress=progress,
-                        stop_after=stop_after)
+                        stop_after=stop_after, device=device, amp=amp)
     finally:
         sampler.close()
     summary["samples_per_s"] = round(summary["steps_per_s"] * training.batch_size, 1)

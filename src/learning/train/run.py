@@ -11,6 +11,8 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from dexcraft_pb.demos.dataset import subgoal_rule
 from dexcraft_pb.errors import DexcraftError
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint
@@ -41,13 +43,15 @@ def train_level(task: str, demos: str | Path, out: str | Path, level: str, metho
                 preset: str = "laptop", steps: int | None = None, batch_size: int | None = None, seed: int = 0,
                 progress: bool = True, stop_after: int | None = None,
                 overrides: dict[str, Any] | None = None,
-                init_from: dict[str, Any] | None = None) -> dict[str, Any]:
+                init_from: dict[str, Any] | None = None, device: str | torch.device = "cpu",
+                amp: str = "off") -> dict[str, Any]:
     """Train (or resume) ``level`` of ``method`` into the run folder ``out``; returns the trainer's summary.
 
     ``steps`` / ``batch_size``: None takes the preset's. ``overrides``: config fields of that level (e.g.
     ``goal_noise``, ``scene_points``); a field the level does not have is an error, a None value is ignored.
     ``init_from``: keyword arguments of the policy's ``initialise_from`` (e.g. ``run``, ``transfer``), called
     after ``prepare``; what it returns (where the weights came from) is kept in the run's meta as ``init_from``.
+    ``device``, ``amp``: where and in what precision the trainer runs (``learning.train.trainer.train``).
     """
     policy_class = level_policy(method, level)
     dataset = open_demos(demos, task, required_keys=policy_class.required_keys)
@@ -63,7 +67,8 @@ def train_level(task: str, demos: str | Path, out: str | Path, level: str, metho
             "policy_config": config.to_dict(), "batch_size": training.batch_size}
     if init_from is not None:
         meta["init_from"] = initialise_level(policy, method, level, out, init_from)
-    summary = train(policy, sampler.sample, training, out, run_meta=meta, progress=progress, stop_after=stop_after)
+    summary = train(policy, sampler.sample, training, out, run_meta=meta, progress=progress, stop_after=stop_after,
+                    device=device, amp=amp)
     summary["samples_per_s"] = round(summary["steps_per_s"] * training.batch_size, 1)
     return summary
 

@@ -5,6 +5,11 @@ replay buffers draw from torch's global generator). Every ``checkpoint_every`` s
 checkpoint (``learning.checkpoints``) atomically: weights, EMA weights, optimizer, LR scheduler, step and
 torch's RNG state. Rerunning the same command resumes from it and, because the RNG state comes back, draws the
 same batches an uninterrupted run would have drawn — the final weights are identical.
+
+``device`` moves the model (normalisers included) and each batch there; batches are still drawn, and every
+augmentation's random numbers still come, from torch's CPU generator (``learning.device``), so the checkpoint's
+CPU RNG state is all a resume needs. Weights are saved as they are and loaded onto the CPU
+(``learning.checkpoints``), so a run trained on a GPU resumes or acts on any device.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from torch import nn
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.io import write_atomic, writing_folder
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint, save_checkpoint
+from learning.device import autocast, backward_step, check_amp, grad_scaler, to_device
 from learning.optim import TrainConfig, cosine_with_warmup, make_ema, make_optimizer, update_ema
 
 
@@ -38,8 +44,11 @@ def seed_everything(seed: int) -> None:
 
 def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig, run_dir: str | Path,
           run_meta: dict[str, Any] | None = None, progress: bool = True,
-          stop_after: int | None = None) -> dict[str, Any]:
+          stop_after: int | None = None, device: str | torch.device = "cpu", amp: str = "off") -> dict[str, Any]:
     """Train (or resume) ``model`` into ``run_dir``; returns a summary with the final loss and timings.
+
+    ``device``: where the model and each batch go (``learning.device.resolve_device``). ``amp``: ``"bf16"`` or
+    ``"fp16"`` runs the loss under CUDA autocast (fp16 with a gradient scaler, kept in the checkpoint).
 
     ``stop_after`` ends this call early after that many steps (the run can be resumed later). Build the
     model after ``seed_everything(config.seed)``: its initial weights come from the generator at that time.
@@ -47,12 +56,17 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
     folder waits for this one, then resumes from its last checkpoint.
     """
     with writing_folder(run_dir):
-        return _train(model, sample_batch, config, Path(run_dir), run_meta, progress, stop_after)
+        return _train(model, sample_batch, config, Path(run_dir), run_meta, progress, stop_after,
+                      torch.device(device), amp)
 
 
 def _train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig, run_dir: Path,
-           run_meta: dict[str, Any] | None, progress: bool, stop_after: int | None) -> dict[str, Any]:
+           run_meta: dict[str, Any] | None, progress: bool, stop_after: int | None, device: torch.device,
+           amp: str) -> dict[str, Any]:
+    check_amp(amp, device)
     ckpt_path = checkpoint_path(run_dir)
+    model.to(device)  # before the optimizer and the EMA copy, so their state lives there too
+    scaler = grad_scaler(device, amp)
     optimizer = make_optimizer(model, config)
     scheduler = cosine_with_warmup(optimizer, config.warmup_steps, config.steps)
     ema = make_ema(model, config.ema_max_decay) if config.ema_max_decay > 0 else None
@@ -69,6 +83,8 @@ def _train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfi
         if ema is not None:
             ema.module.load_state_dict(state["ema"])
             ema.n_averaged.fill_(step + 1)
+        if scaler is not None and "grad_scaler" in state:
+            scaler.load_state_dict(state["grad_scaler"])
         torch.set_rng_state(state["torch_rng"])
     else:
         seed_everything(config.seed)
@@ -93,15 +109,13 @@ def _train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfi
             writer.writerow(["step", "loss", "lr"])
             log_file.flush()
         while step < config.steps and (stop_after is None or step - start_step < stop_after):
-            batch = sample_batch()
-            loss = model.compute_loss(batch)
+            batch = to_device(sample_batch(), device)
+            with autocast(device, amp):
+                loss = model.compute_loss(batch)
             if not torch.isfinite(loss):
                 raise DexcraftError(f"loss became {loss.item()} at step {step}: check the data and the learning rate")
             optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if config.grad_clip > 0:
-                nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            optimizer.step()
+            backward_step(loss, model, optimizer, scaler, config.grad_clip)
             scheduler.step()
             step += 1
             if ema is not None:
@@ -118,6 +132,7 @@ def _train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfi
                     "model": model.state_dict(), "ema": ema.module.state_dict() if ema is not None else {},
                     "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "step": step,
                     "torch_rng": torch.get_rng_state(), "meta": json.dumps(meta),
+                    **({"grad_scaler": scaler.state_dict()} if scaler is not None else {}),
                 })
     if bar is not None:
         bar.close()

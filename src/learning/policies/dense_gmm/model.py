@@ -66,10 +66,16 @@ class SubgoalPolicy(PolicyModel):
     @torch.no_grad()
     def predict(self, pointcloud: Tensor, point_labels: Tensor, hand_kp: Tensor, mode: bool = False,
                 generator: torch.Generator | None = None) -> Tensor:
-        """(B, K, 3) sub-goal: a sampled anchor's mean (default) or the most likely anchor's (``mode``)."""
-        points, labels = random_point_subset(pointcloud.to(torch.float32), point_labels, self.config.scene_points,
-                                             generator, object_share=self.config.object_share)
-        means, logits = self.forward_gmm(points, labels, hand_kp.to(torch.float32))
+        """(B, K, 3) sub-goal on the CPU: a sampled anchor's mean (default) or the most likely anchor's (``mode``).
+
+        The inputs may be on the CPU (they move to the policy's device); the anchor is drawn on the CPU, from
+        ``generator`` (a CPU generator), so a seed picks the same anchors on any device.
+        """
+        device = self.device
+        points, labels = random_point_subset(pointcloud.to(device, torch.float32), point_labels.to(device),
+                                             self.config.scene_points, generator, object_share=self.config.object_share)
+        means, logits = self.forward_gmm(points, labels, hand_kp.to(device, torch.float32))
+        means, logits = means.cpu(), logits.cpu()
         if mode:
             return mode_subgoal(means, logits)
         return sample_subgoal(means, logits, generator=generator)

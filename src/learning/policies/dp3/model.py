@@ -29,5 +29,5 @@ class DP3Factory:
 
     def __call__(self, env: Any) -> HierarchicalPolicy:
         torch.set_num_threads(1)
-        low = DP3Policy.from_run(Path(self.run) / "low", task=self.task)
+        low = DP3Policy.from_run(Path(self.run) / "low", task=self.task, device=self.options.device)
         return HierarchicalPolicy(low, seed=self.options.seed, execute_steps=self.options.execute_steps)

@@ -93,10 +93,12 @@ class GoalDiffusionPolicy(PolicyModel):
 
     def predict_chunk(self, obs: TensorDictBase, goal_hand_kp: Tensor,
                       generator: torch.Generator | None = None) -> Tensor:
-        """(B, n_action, Da) actions to execute, in physical units."""
-        inputs = self._inputs(obs, goal_hand_kp, train=False, generator=generator)
+        """(B, n_action, Da) actions to execute, in physical units, on the CPU. The inputs may be on the CPU
+        (they move to the policy's device); ``generator`` is a CPU generator."""
+        device = self.device
+        inputs = self._inputs(obs.to(device), goal_hand_kp.to(device), train=False, generator=generator)
         chunk = self.net.sample_actions(**inputs, generator=generator)
-        return self.action_norm.unnormalize(chunk[:, self.net.action_slice])
+        return self.action_norm.unnormalize(chunk[:, self.net.action_slice]).cpu()
 
 
 def as_td_module(policy: GoalDiffusionPolicy) -> TensorDictModule:

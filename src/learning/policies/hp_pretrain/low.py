@@ -88,9 +88,10 @@ class CanonicalDiffusionPolicy(GoalDiffusionPolicy):
         return CanonicalDemoWindows(dataset, n_obs=net.n_obs_steps, horizon=net.horizon, batch_size=batch_size)
 
     @classmethod
-    def from_run(cls, run: str | Path, task: str | None = None, use_ema: bool = True) -> CanonicalDiffusionPolicy:
+    def from_run(cls, run: str | Path, task: str | None = None, use_ema: bool = True,
+                 device: str | torch.device | None = None) -> CanonicalDiffusionPolicy:
         try:
-            return super().from_run(run, task=task, use_ema=use_ema)
+            return super().from_run(run, task=task, use_ema=use_ema, device=device)
         except (TypeError, ValueError) as err:  # a 22-D (hp_scratch) or otherwise foreign low level
             raise DexcraftError(f"{run}: not a canonical (28-D) low level ({err})") from None
 
@@ -99,7 +100,7 @@ class CanonicalDiffusionPolicy(GoalDiffusionPolicy):
             return super().compute_loss(batch)
         action = self.action_norm.normalize(batch[ACTION].to(torch.float32))
         goal = self.training_goal(batch)
-        mask = torch.as_tensor(loss_mask(self.config.hand))
+        mask = torch.as_tensor(loss_mask(self.config.hand), device=action.device)
         return self.net.compute_loss(action, **self._inputs(batch[OBS], goal, train=True), action_mask=mask)
 
     def initialise_from(self, run: str | Path, transfer: str = "full", normalizer: str = "task") -> dict[str, Any]:

@@ -22,8 +22,9 @@ class PretrainedHierarchicalFactory:
 
     def __call__(self, env: Any) -> HierarchicalPolicy:
         torch.set_num_threads(1)
-        low = CanonicalLow(CanonicalDiffusionPolicy.from_run(Path(self.run) / "low", task=self.task), "leap")
-        high = SubgoalPolicy.from_run(Path(self.run) / "high", task=self.task)
         o = self.options
+        low = CanonicalLow(CanonicalDiffusionPolicy.from_run(Path(self.run) / "low", task=self.task, device=o.device),
+                           "leap")
+        high = SubgoalPolicy.from_run(Path(self.run) / "high", task=self.task, device=o.device)
         return HierarchicalPolicy(low, high, subgoal_filter=o.subgoal_filter, seed=o.seed,  # type: ignore[arg-type]
                                   subgoal_mode=o.subgoal_mode, execute_steps=o.execute_steps)

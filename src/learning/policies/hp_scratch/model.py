@@ -21,8 +21,8 @@ class HierarchicalFactory:
 
     def __call__(self, env: Any) -> HierarchicalPolicy:
         torch.set_num_threads(1)
-        low = GoalDiffusionPolicy.from_run(Path(self.run) / "low", task=self.task)
-        high = SubgoalPolicy.from_run(Path(self.run) / "high", task=self.task)
+        low = GoalDiffusionPolicy.from_run(Path(self.run) / "low", task=self.task, device=self.options.device)
+        high = SubgoalPolicy.from_run(Path(self.run) / "high", task=self.task, device=self.options.device)
         o = self.options
         return HierarchicalPolicy(low, high, subgoal_filter=o.subgoal_filter, seed=o.seed,
                                   subgoal_mode=o.subgoal_mode, execute_steps=o.execute_steps)

@@ -26,7 +26,7 @@ class OracleFactory:
 
     def __call__(self, env: Any) -> OraclePolicy:
         torch.set_num_threads(1)
-        low = GoalDiffusionPolicy.from_run(Path(self.run) / "low", task=self.task)
+        low = GoalDiffusionPolicy.from_run(Path(self.run) / "low", task=self.task, device=self.options.device)
         assert self.options.demos is not None
         return OraclePolicy(low, self.options.demos, env, execute_steps=self.options.execute_steps,
                             rule=self.options.oracle_rule)
