@@ -1,4 +1,5 @@
-"""Shared fixtures: one fresh DIRECT PyBullet client per test, torch on one thread for steady timings."""
+"""Shared fixtures: one fresh DIRECT PyBullet client per test, torch on one thread for steady timings; tests
+marked ``cuda`` skip where torch sees no CUDA GPU."""
 
 from __future__ import annotations
 
@@ -9,6 +10,15 @@ import torch
 
 os.environ.setdefault("RL_WARNINGS", "0")
 torch.set_num_threads(1)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if torch.cuda.is_available():
+        return
+    skip = pytest.mark.skip(reason="needs a CUDA GPU (torch.cuda.is_available() is False)")
+    for item in items:
+        if item.get_closest_marker("cuda") is not None:
+            item.add_marker(skip)
 
 
 @pytest.fixture

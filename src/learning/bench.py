@@ -151,7 +151,7 @@ def bench_low_level(
         seed: seed of the weights and inputs.
         training: the optimiser settings to time (the ones ``dexcraft train`` uses for the preset).
         device: where the network and inputs are (random numbers are drawn on the CPU, as in training).
-        amp: mixed precision of the timed training steps (``learning.device.autocast``; CUDA only).
+        amp: mixed precision of the timed training steps (``learning.device.autocast``).
 
     Returns:
         ``params`` (total), ``encoder_params``, ``unet_params``, ``encoder_ms`` (batch 1, To steps),
@@ -238,7 +238,7 @@ def bench_high_level(
             paper's five sigmas, backward, AdamW step).
         training: the optimiser settings to time (the ones ``dexcraft train`` uses for the preset).
         device: where the network and inputs are (the CPU by default).
-        amp: mixed precision of the timed training steps (``learning.device.autocast``; CUDA only).
+        amp: mixed precision of the timed training steps (``learning.device.autocast``).
 
     Returns:
         ``{"ms_per_forward", "params", "batch", "threads", "num_points"}`` plus, per training batch size b,

@@ -2,7 +2,9 @@
 
 A run folder holds ``checkpoints/last.pt`` (written atomically by the trainer), ``run.json``, ``loss.csv`` and
 ``loss.png``. Checkpoints hold only tensors and plain containers, so they load with
-``torch.load(..., weights_only=True)``: a checkpoint can never run code.
+``torch.load(..., weights_only=True)``: a checkpoint can never run code. They load onto the CPU whatever device
+trained them (``map_location="cpu"``); the loaders move the weights where they are asked to run. An fp16 run
+(``--amp fp16``) also keeps its gradient scaler's state (``grad_scaler``, plain numbers).
 """
 
 from __future__ import annotations

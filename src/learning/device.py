@@ -3,8 +3,10 @@
 ``--device auto`` (the default) is ``cuda`` when torch sees a CUDA GPU and ``cpu`` otherwise; ``cpu``, ``cuda``
 and ``cuda:N`` name one. Whatever the device, torch's CPU generator draws the batches and every training
 augmentation (``learning.data.augment``, the diffusion noise), so a CPU run is what it always was and a resumed
-run draws what an uninterrupted one would have. ``--amp`` runs the forward pass under ``torch.autocast`` on CUDA
-(bf16, or fp16 with a gradient scaler); CPU runs take ``off`` only.
+run draws what an uninterrupted one would have. ``--amp`` runs the forward pass under ``torch.autocast``: bf16 on
+CUDA or the CPU, fp16 (with a gradient scaler) on CUDA only. On the CPU, bf16 paid on this project's 2-core AMD
+EPYC with AVX512-BF16 (``dexcraft bench train --device cpu``, laptop preset, 1 thread, medians of 3: low level
+97 -> 122 samples/s, 1.26x; high level 17.0 -> 23.8, 1.4x); a CPU without native bf16 may be slower.
 
 Parsing imports no torch (``--help`` stays fast); resolving does.
 """
@@ -26,8 +28,9 @@ DEVICE_PATTERN = re.compile(r"auto|cpu|cuda(:\d+)?")
 AMP_MODES = ("off", "bf16", "fp16")
 DEVICE_HELP = ("where the networks run: auto, cpu, cuda or cuda:N; auto is cuda when torch sees a CUDA GPU, "
                "else cpu (default: auto)")
-AMP_HELP = ("mixed precision on CUDA (torch.autocast): bf16, or fp16 with a gradient scaler (default: off). "
-            "CPU runs take off only: bf16 autocast measured no faster on CPU training")
+AMP_HELP = ("mixed precision of the forward pass (torch.autocast): bf16 on CUDA or the CPU (measured 1.26x the "
+            "low level's and 1.4x the high level's training samples/s on an AVX512-BF16 CPU; slower on CPUs "
+            "without native bf16), fp16 with a gradient scaler on CUDA only (default: off, full float32)")
 
 
 def device_name(value: str) -> str:
@@ -66,11 +69,11 @@ def resolve_device(name: str) -> torch.device:
 
 
 def check_amp(amp: str, device: torch.device) -> None:
-    """``--amp`` other than ``off`` needs a CUDA device."""
+    """``--amp fp16`` needs a CUDA device (its gradient scaler and fp16 kernels are CUDA's); bf16 runs anywhere."""
     if amp not in AMP_MODES:
         raise DexcraftError(f"--amp {amp}: must be one of {', '.join(AMP_MODES)}")
-    if amp != "off" and device.type != "cuda":
-        raise DexcraftError(f"--amp {amp} runs on CUDA only (this run is on {device}); use --amp off")
+    if amp == "fp16" and device.type != "cuda":
+        raise DexcraftError(f"--amp fp16 runs on CUDA only (this run is on {device}); use --amp bf16 or off")
 
 
 @contextlib.contextmanager
@@ -121,9 +124,12 @@ def synchronize(device: torch.device) -> None:
 
 
 def to_device(batch: Any, device: torch.device) -> Any:
-    """A batch (TensorDict, tensor, or a dict of them) on ``device``; CPU batches stay the very same objects."""
+    """A batch (TensorDict, tensor, or a dict, tuple or list of them) on ``device``; on the CPU the very same
+    objects."""
     if device.type == "cpu":
         return batch
     if isinstance(batch, dict):
         return {key: to_device(value, device) for key, value in batch.items()}
+    if isinstance(batch, tuple | list):
+        return type(batch)(to_device(value, device) for value in batch)
     return batch.to(device) if hasattr(batch, "to") else batch

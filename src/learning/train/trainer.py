@@ -48,7 +48,7 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
     """Train (or resume) ``model`` into ``run_dir``; returns a summary with the final loss and timings.
 
     ``device``: where the model and each batch go (``learning.device.resolve_device``). ``amp``: ``"bf16"`` or
-    ``"fp16"`` runs the loss under CUDA autocast (fp16 with a gradient scaler, kept in the checkpoint).
+    ``"fp16"`` (CUDA only) runs the loss under autocast (fp16 with a gradient scaler, kept in the checkpoint).
 
     ``stop_after`` ends this call early after that many steps (the run can be resumed later). Build the
     model after ``seed_everything(config.seed)``: its initial weights come from the generator at that time.
