@@ -61,7 +61,7 @@ def resolve_device(name: str) -> torch.device:
     if not torch.cuda.is_available():
         raise DexcraftError(f"--device {name}: torch sees no CUDA GPU (torch {torch.__version__}, "
                             f"torch.cuda.is_available() is False); use --device cpu or auto")
-    index = int(name.split(":")[1]) if ":" in name else torch.cuda.current_device()
+    index = int(name.split(":")[1]) if ":" in name else 0  # the first visible GPU, as torch's "cuda" means
     if index >= torch.cuda.device_count():
         raise DexcraftError(f"--device {name}: torch sees {torch.cuda.device_count()} CUDA GPU(s), "
                             f"cuda:0..cuda:{torch.cuda.device_count() - 1}")

@@ -57,7 +57,6 @@ def test_resolve_device_names(no_gpu: None) -> None:
 def test_resolve_device_checks_the_gpu_index(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
-    monkeypatch.setattr(torch.cuda, "current_device", lambda: 0)
     assert resolve_device("auto") == torch.device("cuda", 0)
     assert resolve_device("cuda") == torch.device("cuda", 0)
     assert resolve_device("cuda:1") == torch.device("cuda", 1)
@@ -182,7 +181,7 @@ def exact_cuda():
     """No TF32 in cuDNN convolutions for the comparisons (matmuls already default to full float32)."""
     previous = torch.backends.cudnn.allow_tf32
     torch.backends.cudnn.allow_tf32 = False
-    yield torch.device("cuda", torch.cuda.current_device())
+    yield torch.device("cuda", 0)
     torch.backends.cudnn.allow_tf32 = previous
 
 
