@@ -18,6 +18,7 @@ from learning.data.frames import DemoFrames
 from learning.data.keys import GOAL_HAND_KP, HAND_KP, HIGH_FRAME_KEYS, POINT_LABELS, POINTCLOUD
 from learning.modules.dense_gmm import DenseGMMHead, DenseGMMNet, mode_subgoal, sample_subgoal
 from learning.modules.pointnet2 import PointNet2MSG
+from learning.modules.rng import Generators
 from learning.objectives.gmm_nll import high_level_gmm_loss
 from learning.policies.base import PolicyModel
 from learning.policies.dense_gmm.config import SubgoalPolicyConfig
@@ -65,11 +66,17 @@ class SubgoalPolicy(PolicyModel):
 
     @torch.no_grad()
     def predict(self, pointcloud: Tensor, point_labels: Tensor, hand_kp: Tensor, mode: bool = False,
-                generator: torch.Generator | None = None) -> Tensor:
-        """(B, K, 3) sub-goal: a sampled anchor's mean (default) or the most likely anchor's (``mode``)."""
-        points, labels = random_point_subset(pointcloud.to(torch.float32), point_labels, self.config.scene_points,
-                                             generator, object_share=self.config.object_share)
-        means, logits = self.forward_gmm(points, labels, hand_kp.to(torch.float32))
+                generator: Generators = None) -> Tensor:
+        """(B, K, 3) sub-goal on the CPU: a sampled anchor's mean (default) or the most likely anchor's (``mode``).
+
+        The inputs may be on the CPU (they move to the policy's device); the anchor is drawn on the CPU, from
+        ``generator`` (a CPU generator), so a seed picks the same anchors on any device.
+        """
+        device = self.device
+        points, labels = random_point_subset(pointcloud.to(device, torch.float32), point_labels.to(device),
+                                             self.config.scene_points, generator, object_share=self.config.object_share)
+        means, logits = self.forward_gmm(points, labels, hand_kp.to(device, torch.float32))
+        means, logits = means.cpu(), logits.cpu()
         if mode:
             return mode_subgoal(means, logits)
         return sample_subgoal(means, logits, generator=generator)

@@ -19,6 +19,7 @@ from learning.data.keys import ACTION, GOAL_HAND_KP, LOW_OBS_KEYS, OBS, STAGE
 from learning.data.normalizer import MinMaxNormalizer
 from learning.data.windows import DemoWindows, state_vector
 from learning.modules.diffusion import GoalConditionedDiffusion
+from learning.modules.rng import Generators
 from learning.policies.base import BatchSampler, PolicyModel
 from learning.policies.goal_diffusion.config import GoalDiffusionPolicyConfig
 
@@ -58,7 +59,7 @@ class GoalDiffusionPolicy(PolicyModel):
         self.state_norm.fit(state_vector(data[real]))
 
     def _inputs(self, obs: TensorDictBase, goal: Tensor, train: bool,
-                generator: torch.Generator | None = None) -> dict[str, Tensor]:
+                generator: Generators = None) -> dict[str, Tensor]:
         points = obs["pointcloud"].to(torch.float32)
         labels = obs["point_labels"].to(torch.float32)
         # The encoder's cost is linear in the scene points and dominates training: the laptop preset encodes a
@@ -92,11 +93,13 @@ class GoalDiffusionPolicy(PolicyModel):
         return self.net.compute_loss(action, **self._inputs(batch[OBS], goal, train=True))
 
     def predict_chunk(self, obs: TensorDictBase, goal_hand_kp: Tensor,
-                      generator: torch.Generator | None = None) -> Tensor:
-        """(B, n_action, Da) actions to execute, in physical units."""
-        inputs = self._inputs(obs, goal_hand_kp, train=False, generator=generator)
+                      generator: Generators = None) -> Tensor:
+        """(B, n_action, Da) actions to execute, in physical units, on the CPU. The inputs may be on the CPU
+        (they move to the policy's device); ``generator`` is a CPU generator."""
+        device = self.device
+        inputs = self._inputs(obs.to(device), goal_hand_kp.to(device), train=False, generator=generator)
         chunk = self.net.sample_actions(**inputs, generator=generator)
-        return self.action_norm.unnormalize(chunk[:, self.net.action_slice])
+        return self.action_norm.unnormalize(chunk[:, self.net.action_slice]).cpu()
 
 
 def as_td_module(policy: GoalDiffusionPolicy) -> TensorDictModule:
