@@ -17,6 +17,7 @@ labels as uint8, which halves the size on disk; the reader returns float32. Ever
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import shutil
@@ -392,6 +393,17 @@ class DemoDataset:
 
     def __len__(self) -> int:
         return len(self.names)
+
+    def head(self, count: int) -> DemoDataset:
+        """The first ``count`` trajectories in stored order, as a dataset of their own (a view: nothing is copied
+        or read). Budgets cut from one set this way are nested: the first 20 are the first 20 of the first 50."""
+        if not 1 <= count <= len(self):
+            raise DatasetError(f"{self.root}: holds {len(self)} trajectories, not the {count} asked for")
+        view = copy.copy(self)
+        view.names = self.names[:count]
+        view.meta = {**self.meta, "num_trajectories": count, "seeds": list(self.meta.get("seeds", []))[:count],
+                     "num_steps": sum(view.lengths())}
+        return view
 
     def trajectory(self, index: int) -> TensorDict:
         """Trajectory ``index`` as a float32 TensorDict [T] (memmapped files read into memory)."""

@@ -23,7 +23,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                  "mask_unused_slots": True if args.mask_unused_slots else None}
     summary = train_level(args.task, args.demos, args.out, args.level, method=args.method, preset=args.config,
                           steps=args.steps, batch_size=args.batch_size, seed=args.seed, progress=not args.json,
-                          overrides=overrides, init_from=_init_from(args))
+                          overrides=overrides, init_from=_init_from(args), num_demos=args.num_demos)
     if args.json:
         print(json.dumps(summary))
     else:

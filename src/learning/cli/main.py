@@ -151,6 +151,9 @@ def build_parser() -> Parser:
                        help="the method whose level to train (default: %(default)s)")
     train.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     train.add_argument("--demos", required=True, help="demo dataset folder")
+    train.add_argument("--num-demos", type=positive, metavar="N",
+                       help="train on the first N trajectories of --demos in stored order, so budgets cut from one "
+                            "set are nested (default: all of them)")
     train.add_argument("--config", choices=("laptop", "paper"), default="laptop",
                        help="laptop: sized for 2 CPU cores; paper: the paper's hyperparameters")
     train.add_argument("--out", required=True, help="run folder (e.g. runs/pen/low)")

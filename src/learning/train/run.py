@@ -41,16 +41,19 @@ def train_level(task: str, demos: str | Path, out: str | Path, level: str, metho
                 preset: str = "laptop", steps: int | None = None, batch_size: int | None = None, seed: int = 0,
                 progress: bool = True, stop_after: int | None = None,
                 overrides: dict[str, Any] | None = None,
-                init_from: dict[str, Any] | None = None) -> dict[str, Any]:
+                init_from: dict[str, Any] | None = None, num_demos: int | None = None) -> dict[str, Any]:
     """Train (or resume) ``level`` of ``method`` into the run folder ``out``; returns the trainer's summary.
 
     ``steps`` / ``batch_size``: None takes the preset's. ``overrides``: config fields of that level (e.g.
     ``goal_noise``, ``scene_points``); a field the level does not have is an error, a None value is ignored.
     ``init_from``: keyword arguments of the policy's ``initialise_from`` (e.g. ``run``, ``transfer``), called
     after ``prepare``; what it returns (where the weights came from) is kept in the run's meta as ``init_from``.
+    ``num_demos``: train on the set's first ``num_demos`` trajectories only (None: all); the meta's ``num_demos``
+    is the count trained on, and resuming with another count is refused.
     """
     policy_class = level_policy(method, level)
-    dataset = open_demos(demos, task, required_keys=policy_class.required_keys)
+    dataset = open_demos(demos, task, required_keys=policy_class.required_keys, num_demos=num_demos)
+    refuse_another_demo_count(out, len(dataset))
     seed_everything(seed)  # the weights below are drawn from this seed
     config = level_config(policy_class, preset, overrides)
     refuse_another_policy_config(out, config)
@@ -91,3 +94,13 @@ def refuse_another_policy_config(out: str | Path, policy_config: Any) -> None:
     saved = checkpoint_meta(load_checkpoint(checkpoint)).get("policy_config")
     if saved is not None and type(policy_config).from_dict(saved).to_dict() != policy_config.to_dict():
         raise DexcraftError(f"{out}: holds a run with another policy config; use a new --out")
+
+
+def refuse_another_demo_count(out: str | Path, num_demos: int) -> None:
+    """Resuming must train on as many demos as the run started with (``--num-demos``, or a set that grew)."""
+    checkpoint = checkpoint_path(out)
+    if not checkpoint.exists():
+        return
+    saved = checkpoint_meta(load_checkpoint(checkpoint)).get("num_demos")
+    if saved is not None and saved != num_demos:
+        raise DexcraftError(f"{out}: holds a run trained on {saved} demos, not {num_demos}; use a new --out")
