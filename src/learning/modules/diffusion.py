@@ -1,4 +1,8 @@
-"""Goal-conditioned diffusion policy core (the paper's low level): Act3D encoder + FiLM 1-D UNet + DDPM/DDIM.
+"""Diffusion policy cores: the shared diffusion head (FiLM 1-D UNet + DDPM/DDIM) and the paper's low level on it.
+
+``ConditionalDiffusion`` is the head every diffusion policy here builds on: a global observation condition in, a
+denoised action chunk out. ``GoalConditionedDiffusion`` (the paper's low level) adds the Act3D encoder; the image
+Diffusion Policy baseline (``learning.policies.dp``) adds its ResNet-18 encoder.
 
 Conventions:
 - Actions are expected normalised to ``[-1, 1]`` per channel (the caller's normaliser); ``clip_sample``
@@ -15,6 +19,7 @@ Conventions:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import torch
 from diffusers import DDIMScheduler, DDPMScheduler
@@ -25,9 +30,115 @@ from learning.modules.act3d_encoder import Act3DEncoder, Act3DEncoderConfig
 from learning.modules.unet1d import ConditionalUnet1D
 
 __all__ = [
+    "SAMPLERS",
+    "ConditionalDiffusion",
+    "DiffusionHeadConfig",
     "GoalConditionedDiffusion",
     "GoalDiffusionConfig",
 ]
+
+# Samplers a diffusion head can denoise with: DDIM (deterministic, eta = 0) or ancestral DDPM.
+SAMPLERS = ("ddim", "ddpm")
+
+
+class DiffusionHeadConfig(Protocol):
+    """The fields a diffusion head reads from its network config (see ``GoalDiffusionConfig`` for each)."""
+
+    action_dim: int
+    horizon: int
+    n_obs_steps: int
+    n_action_steps: int
+    down_dims: tuple[int, ...]
+    kernel_size: int
+    n_groups: int
+    step_embed_dim: int
+    num_train_timesteps: int
+    num_inference_steps: int
+    beta_schedule: str
+    clip_sample: bool
+    prediction_type: str
+    timestep_spacing: str
+
+
+class ConditionalDiffusion(nn.Module):
+    """The diffusion head: ``(global condition [B, C]) -> action chunk [B, H, Da]``.
+
+    A subclass builds its observation encoder first, then calls :meth:`build_head` with the condition's width
+    (the order fixes which random numbers initialise which weights), and turns observations into the condition.
+    """
+
+    config: DiffusionHeadConfig
+
+    def build_head(self, config: DiffusionHeadConfig, global_cond_dim: int, sampler: str = "ddim") -> None:
+        """Create the UNet, the DDPM training schedule and the sampler (``SAMPLERS``) on the same betas."""
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; samplers: {', '.join(SAMPLERS)}")
+        self.unet = ConditionalUnet1D(
+            action_dim=config.action_dim,
+            global_cond_dim=global_cond_dim,
+            down_dims=config.down_dims,
+            kernel_size=config.kernel_size,
+            n_groups=config.n_groups,
+            step_embed_dim=config.step_embed_dim,
+        )
+        schedule = {
+            "num_train_timesteps": config.num_train_timesteps,
+            "beta_schedule": config.beta_schedule,
+            "clip_sample": config.clip_sample,
+            "prediction_type": config.prediction_type,
+        }
+        self.noise_scheduler = DDPMScheduler(**schedule)
+        # a DDPM sampler is a scheduler of its own: set_timesteps must not touch the training schedule
+        self.sampler = (DDIMScheduler(**schedule, timestep_spacing=config.timestep_spacing) if sampler == "ddim"
+                        else DDPMScheduler(**schedule))
+
+    @property
+    def action_slice(self) -> slice:
+        """Steps of a sampled chunk to execute: from the current observation step, ``n_action_steps`` long."""
+        start = self.config.n_obs_steps - 1
+        return slice(start, start + self.config.n_action_steps)
+
+    def check_action(self, action: Tensor) -> None:
+        if action.shape[1:] != (self.config.horizon, self.config.action_dim):
+            expected = f"[B, {self.config.horizon}, {self.config.action_dim}]"
+            raise ValueError(f"action must be {expected}, got {tuple(action.shape)}")
+
+    def denoising_loss(self, action: Tensor, cond: Tensor, generator: torch.Generator | None = None,
+                       action_mask: Tensor | None = None) -> Tensor:
+        """MSE between the UNet output and its target (the added noise for epsilon) for a ``[B, H, Da]``
+        normalised chunk under condition ``cond``; with ``action_mask`` ((Da,) bool) averaged over the masked
+        action entries only. ``generator``: optional source of the noise and diffusion steps."""
+        B = action.shape[0]
+        noise = torch.randn(action.shape, generator=generator, device=action.device, dtype=action.dtype)
+        steps = torch.randint(
+            0, self.config.num_train_timesteps, (B,), generator=generator, device=action.device
+        )
+        noisy = self.noise_scheduler.add_noise(action, noise, steps)
+        if self.config.prediction_type == "epsilon":
+            target = noise
+        elif self.config.prediction_type == "sample":
+            target = action
+        else:
+            target = self.noise_scheduler.get_velocity(action, noise, steps)
+        if action_mask is None:
+            return functional.mse_loss(self.unet(noisy, steps, cond), target)
+        error = functional.mse_loss(self.unet(noisy, steps, cond), target, reduction="none")
+        return error[..., action_mask].mean()
+
+    def denoise(self, cond: Tensor, generator: torch.Generator | None = None,
+                num_inference_steps: int | None = None) -> Tensor:
+        """A normalised ``[B, H, Da]`` chunk sampled from noise under ``cond`` (call it without autograd)."""
+        B = cond.shape[0]
+        shape = (B, self.config.horizon, self.config.action_dim)
+        x = torch.randn(shape, generator=generator, device=cond.device, dtype=cond.dtype)
+        self.sampler.set_timesteps(
+            num_inference_steps or self.config.num_inference_steps, device=cond.device
+        )
+        cond_film = self.unet.condition_film(cond)  # once per chunk, not once per denoising step
+        for t in self.sampler.timesteps:
+            prediction = self.unet.denoise(x, t, cond_film)
+            x = self.sampler.step(prediction, t, x, generator=generator).prev_sample
+        return x
 
 
 @dataclass
@@ -155,35 +266,16 @@ class GoalDiffusionConfig:
             raise ValueError("n_obs_steps - 1 + n_action_steps must fit in the horizon")
 
 
-class GoalConditionedDiffusion(nn.Module):
+class GoalConditionedDiffusion(ConditionalDiffusion):
     """Low-level policy network: ``(observations, sub-goal) -> action chunk [B, H, Da]`` by DDIM sampling."""
+
+    config: GoalDiffusionConfig
 
     def __init__(self, config: GoalDiffusionConfig) -> None:
         super().__init__()
         self.config = config
         self.encoder = Act3DEncoder(config.encoder)
-        self.unet = ConditionalUnet1D(
-            action_dim=config.action_dim,
-            global_cond_dim=config.n_obs_steps * self.encoder.feature_dim,
-            down_dims=config.down_dims,
-            kernel_size=config.kernel_size,
-            n_groups=config.n_groups,
-            step_embed_dim=config.step_embed_dim,
-        )
-        schedule = {
-            "num_train_timesteps": config.num_train_timesteps,
-            "beta_schedule": config.beta_schedule,
-            "clip_sample": config.clip_sample,
-            "prediction_type": config.prediction_type,
-        }
-        self.noise_scheduler = DDPMScheduler(**schedule)
-        self.sampler = DDIMScheduler(**schedule, timestep_spacing=config.timestep_spacing)
-
-    @property
-    def action_slice(self) -> slice:
-        """Steps of a sampled chunk to execute: from the current observation step, ``n_action_steps`` long."""
-        start = self.config.n_obs_steps - 1
-        return slice(start, start + self.config.n_action_steps)
+        self.build_head(config, config.n_obs_steps * self.encoder.feature_dim)
 
     def encode(
         self,
@@ -230,26 +322,9 @@ class GoalConditionedDiffusion(nn.Module):
         Returns:
             Scalar loss.
         """
-        B = action.shape[0]
-        if action.shape[1:] != (self.config.horizon, self.config.action_dim):
-            expected = f"[B, {self.config.horizon}, {self.config.action_dim}]"
-            raise ValueError(f"action must be {expected}, got {tuple(action.shape)}")
+        self.check_action(action)
         cond = self.encode(pointcloud, hand_kp, goal_hand_kp, state, point_features)
-        noise = torch.randn(action.shape, generator=generator, device=action.device, dtype=action.dtype)
-        steps = torch.randint(
-            0, self.config.num_train_timesteps, (B,), generator=generator, device=action.device
-        )
-        noisy = self.noise_scheduler.add_noise(action, noise, steps)
-        if self.config.prediction_type == "epsilon":
-            target = noise
-        elif self.config.prediction_type == "sample":
-            target = action
-        else:
-            target = self.noise_scheduler.get_velocity(action, noise, steps)
-        if action_mask is None:
-            return functional.mse_loss(self.unet(noisy, steps, cond), target)
-        error = functional.mse_loss(self.unet(noisy, steps, cond), target, reduction="none")
-        return error[..., action_mask].mean()
+        return self.denoising_loss(action, cond, generator, action_mask)
 
     def sample_actions(
         self,
@@ -275,14 +350,5 @@ class GoalConditionedDiffusion(nn.Module):
         # tensor, so callers may still modify the result in place.
         with torch.inference_mode():
             cond = self.encode(pointcloud, hand_kp, goal_hand_kp, state, point_features)
-            B = cond.shape[0]
-            shape = (B, self.config.horizon, self.config.action_dim)
-            x = torch.randn(shape, generator=generator, device=cond.device, dtype=cond.dtype)
-            self.sampler.set_timesteps(
-                num_inference_steps or self.config.num_inference_steps, device=cond.device
-            )
-            cond_film = self.unet.condition_film(cond)  # once per chunk, not once per denoising step
-            for t in self.sampler.timesteps:
-                prediction = self.unet.denoise(x, t, cond_film)
-                x = self.sampler.step(prediction, t, x, generator=generator).prev_sample
+            x = self.denoise(cond, generator, num_inference_steps)
         return x.clone()
