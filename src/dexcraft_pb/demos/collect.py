@@ -161,8 +161,9 @@ def reobserve_demos(source: str | Path, out: str | Path, obs_mode: str = "pointc
 
     Physics does not depend on what the cameras see, so the replayed states are the stored ones; a replay whose
     joint positions, tool poses or outcome differ from the stored trajectory is an error (the scene changed since it was
-    recorded). Use it to render clouds of demos collected in ``state`` mode, or to refresh them after the
-    observation changed. ``out`` resumes where a killed run stopped.
+    recorded). Use it to render clouds of demos collected in ``state`` mode, to add the camera images the image
+    Diffusion Policy baseline reads (``rgb``: state + images; ``all``: clouds + images), or to refresh them after
+    the observation changed. ``out`` resumes where a killed run stopped.
     """
     dataset = DemoDataset(source).validate()  # a bad trajectory refuses the input before `out` exists
     meta = {k: v for k, v in dataset.meta.items()

@@ -69,7 +69,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                          execute_steps=args.execute_steps, demos=args.oracle, oracle_rule=args.oracle_rule)
     factory = method.actor(str(run), args.task, options)
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
-                    n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
+                    n_videos=args.videos, obs_mode=method.obs_mode, max_episode_steps=args.max_steps,
                     meta={"run": str(run), "method": method.name, "subgoal_filter": args.subgoal_filter,
                           "subgoal": args.subgoal, "oracle": args.oracle, "execute_steps": args.execute_steps,
                           **({"oracle_rule": args.oracle_rule} if args.oracle else {})})

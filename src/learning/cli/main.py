@@ -123,8 +123,9 @@ def build_parser() -> Parser:
                                              "cameras see now (the states must replay bitwise). Resumable.")
     reobserve.add_argument("source", help="dataset folder to replay")
     reobserve.add_argument("--out", required=True, help="output dataset folder (reopened folders resume)")
-    reobserve.add_argument("--obs", choices=("state", "pointcloud", "all"), default="pointcloud",
-                           help="observation mode stored (default: %(default)s)")
+    reobserve.add_argument("--obs", choices=("state", "pointcloud", "rgb", "all"), default="pointcloud",
+                           help="observation mode stored: rgb adds the two 128x128 camera images to the state "
+                                "(the dp method's input), all adds them to the point cloud (default: %(default)s)")
     _json_flag(reobserve)
     reobserve.set_defaults(func=sim.cmd_demos_reobserve)
     inspect = demos.add_parser("inspect", help="counts, lengths, success, stage durations, sub-goal frames")

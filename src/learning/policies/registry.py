@@ -21,6 +21,7 @@ METHOD_PACKAGES: dict[str, str] = {
     "hp_pretrain": "learning.policies.hp_pretrain",
     "oracle": "learning.policies.oracle",
     "dp3": "learning.policies.dp3",
+    "dp": "learning.policies.dp",
 }
 DEFAULT_METHOD = "hp_scratch"
 
@@ -55,6 +56,7 @@ class Method:
     actor: ``actor(run, task, options)`` -> a picklable factory ``factory(env) -> policy`` with
         ``reset(episode_seed)`` and ``act(obs, info)``, which ``learning.eval.rollout.evaluate`` runs.
     eval_levels: the levels an evaluation needs trained (default: all of ``levels``).
+    obs_mode: the env observation mode (``dexcraft_pb.keys.OBS_MODES``) the actor reads in evaluation.
     """
 
     name: str
@@ -62,6 +64,7 @@ class Method:
     levels: Mapping[str, type]
     actor: Callable[[str, str, ActOptions], Callable[[Any], Any]]
     eval_levels: tuple[str, ...] = field(default=())
+    obs_mode: str = "pointcloud"
 
     def needed_levels(self) -> tuple[str, ...]:
         return self.eval_levels or tuple(self.levels)
