@@ -35,6 +35,7 @@ __all__ = [
     "DiffusionHeadConfig",
     "GoalConditionedDiffusion",
     "GoalDiffusionConfig",
+    "check_head_config",
 ]
 
 # Samplers a diffusion head can denoise with: DDIM (deterministic, eta = 0) or ancestral DDPM.
@@ -58,6 +59,17 @@ class DiffusionHeadConfig(Protocol):
     clip_sample: bool
     prediction_type: str
     timestep_spacing: str
+
+
+def check_head_config(config: DiffusionHeadConfig) -> None:
+    """A ``ValueError`` for a prediction type, horizon or step count the head cannot run."""
+    if config.prediction_type not in ("epsilon", "sample", "v_prediction"):
+        raise ValueError(f"unknown prediction_type {config.prediction_type!r}")
+    multiple = 2 ** (len(config.down_dims) - 1)
+    if config.horizon % multiple:
+        raise ValueError(f"horizon {config.horizon} must be a multiple of {multiple} for {config.down_dims}")
+    if config.n_obs_steps - 1 + config.n_action_steps > config.horizon:
+        raise ValueError("n_obs_steps - 1 + n_action_steps must fit in the horizon")
 
 
 class ConditionalDiffusion(nn.Module):
@@ -257,13 +269,7 @@ class GoalDiffusionConfig:
         return cls(action_dim=action_dim, encoder=encoder, down_dims=(64, 128), prediction_type="sample")
 
     def __post_init__(self) -> None:
-        if self.prediction_type not in ("epsilon", "sample", "v_prediction"):
-            raise ValueError(f"unknown prediction_type {self.prediction_type!r}")
-        multiple = 2 ** (len(self.down_dims) - 1)
-        if self.horizon % multiple:
-            raise ValueError(f"horizon {self.horizon} must be a multiple of {multiple} for {self.down_dims}")
-        if self.n_obs_steps - 1 + self.n_action_steps > self.horizon:
-            raise ValueError("n_obs_steps - 1 + n_action_steps must fit in the horizon")
+        check_head_config(self)
 
 
 class GoalConditionedDiffusion(ConditionalDiffusion):

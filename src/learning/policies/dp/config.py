@@ -12,7 +12,7 @@ from typing import Any
 
 from dexcraft_pb.keys import IMAGE_SIZE, N_CAMERAS
 from learning.data.keys import POLICY_STATE_DIM
-from learning.modules.diffusion import SAMPLERS
+from learning.modules.diffusion import SAMPLERS, check_head_config
 from learning.modules.resnet import NORM_LAYERS
 from learning.optim import TrainConfig, steps_for_epochs
 from learning.policies.presets import PAPER_EPOCH_FRAMES, check_preset, train_config_from_dict
@@ -118,13 +118,7 @@ class ImageDiffusionConfig:
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; samplers: {', '.join(SAMPLERS)}")
-        if self.prediction_type not in ("epsilon", "sample", "v_prediction"):
-            raise ValueError(f"unknown prediction_type {self.prediction_type!r}")
-        multiple = 2 ** (len(self.down_dims) - 1)
-        if self.horizon % multiple:
-            raise ValueError(f"horizon {self.horizon} must be a multiple of {multiple} for {self.down_dims}")
-        if self.n_obs_steps - 1 + self.n_action_steps > self.horizon:
-            raise ValueError("n_obs_steps - 1 + n_action_steps must fit in the horizon")
+        check_head_config(self)
 
 
 @dataclass

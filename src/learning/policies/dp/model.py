@@ -25,7 +25,7 @@ from learning.data.windows import DemoWindows, state_vector
 from learning.policies.base import BatchSampler, PolicyModel
 from learning.policies.dp.config import DPConfig
 from learning.policies.dp.network import ImageConditionedDiffusion
-from learning.policies.goal_diffusion.model import STATE_MIN_SPAN
+from learning.policies.goal_diffusion.model import STATE_MIN_SPAN, fit_action_state
 from learning.policies.registry import ActOptions
 
 # What DP reads of a demo set or an observation: the two camera images and the low level's robot state.
@@ -64,12 +64,9 @@ class DPPolicy(PolicyModel):
     def prepare(self, sampler: BatchSampler) -> None:
         self.fit_normalizers(sampler.data)
 
-    @torch.no_grad()
     def fit_normalizers(self, data: TensorDictBase) -> None:
         """Fit action and state ranges on the training frames (a TensorDict [N] of stored steps)."""
-        real = ~data["is_pad"] if "is_pad" in set(data.keys()) else slice(None)  # no `in` on a TensorDict
-        self.action_norm.fit(data[ACTION][real].to(torch.float32))
-        self.state_norm.fit(state_vector(data[real]))
+        fit_action_state(self.action_norm, self.state_norm, data)
 
     def compute_loss(self, batch: TensorDictBase, generator: torch.Generator | None = None) -> torch.Tensor:
         action = self.action_norm.normalize(batch[ACTION].to(torch.float32))

@@ -27,6 +27,14 @@ from learning.policies.goal_diffusion.config import GoalDiffusionPolicyConfig
 STATE_MIN_SPAN = 0.1
 
 
+@torch.no_grad()
+def fit_action_state(action_norm: MinMaxNormalizer, state_norm: MinMaxNormalizer, data: TensorDictBase) -> None:
+    """Fit an action and a ``state_vector`` normaliser on the real (not padded) frames of ``data`` [N]."""
+    real = ~data["is_pad"] if "is_pad" in set(data.keys()) else slice(None)  # no `in` on a TensorDict
+    action_norm.fit(data[ACTION][real].to(torch.float32))
+    state_norm.fit(state_vector(data[real]))
+
+
 class GoalDiffusionPolicy(PolicyModel):
     """(observation window, sub-goal keypoints) -> action chunk."""
 
@@ -50,12 +58,9 @@ class GoalDiffusionPolicy(PolicyModel):
     def prepare(self, sampler: BatchSampler) -> None:
         self.fit_normalizers(sampler.data)
 
-    @torch.no_grad()
     def fit_normalizers(self, data: TensorDictBase) -> None:
         """Fit action and state ranges on the training frames (a TensorDict [N] of stored steps)."""
-        real = ~data["is_pad"] if "is_pad" in set(data.keys()) else slice(None)  # no `in` on a TensorDict
-        self.action_norm.fit(data[ACTION][real].to(torch.float32))
-        self.state_norm.fit(state_vector(data[real]))
+        fit_action_state(self.action_norm, self.state_norm, data)
 
     def _inputs(self, obs: TensorDictBase, goal: Tensor, train: bool,
                 generator: torch.Generator | None = None) -> dict[str, Tensor]:
