@@ -19,8 +19,8 @@ from learning.policies.presets import PAPER_EPOCH_FRAMES, check_preset, train_co
 
 # Training presets. Paper (table): AdamW lr 1e-4, betas (0.95, 0.999), weight decay 1e-6, batch 64, 1000 epochs,
 # cosine with 500 warm-up steps, EMA max decay 0.9999; epochs become steps for a set of PAPER_EPOCH_FRAMES frames.
-# Laptop: the same optimiser at batch 32 (a training step of the laptop network costs ~0.2 s per 32 windows on
-# one core: see ImageDiffusionConfig.laptop) for 20000 steps, 32 passes over a 100-demo set.
+# Laptop: the same optimiser at batch 32 for 20000 steps, 32 passes over a 100-demo set (a step of the laptop
+# network costs <= 0.95 s on one core, see ImageDiffusionConfig.laptop: <= 5.3 hours).
 TRAINING = {
     "laptop": TrainConfig(steps=20000, batch_size=32, lr=1e-4, betas=(0.95, 0.999), weight_decay=1e-6,
                           warmup_steps=500, ema_max_decay=0.9999),
@@ -96,20 +96,22 @@ class ImageDiffusionConfig:
     def laptop(cls, action_dim: int = 22) -> ImageDiffusionConfig:
         """Sized for 2 CPU cores; the observation window, horizon, executed actions, encoder architecture
         (ResNet-18 + GroupNorm per view, random/centre crop, ImageNet normalisation) and training schedule are
-        the paper's. Scaled, with why (measured on the 2-core x86-64 machine, torch 2.13 CPU, one thread,
-        medians of 5 after warm-up; ``tests/learning/policies/test_dp.py`` sizes):
+        the paper's. Scaled, with why (measured with random inputs of the real shapes on the shared 2-core
+        x86-64 machine, torch 2.13 CPU, one thread, process CPU time, medians of 5 after warm-up; the machine
+        ran other jobs at a load of ~6, so these are upper bounds):
 
-        - **UNet 64/128** instead of 512/1024/2048 (255 M -> 2.6 M UNet parameters): the paper's UNet costs ~2 s
-          per denoising pass on one core; the low level's laptop UNet keeps a pass at ~1.5 ms.
-        - **DDIM 10 steps** instead of ancestral DDPM 100: a 100-step chunk of even the small UNet costs 10x the
-          10-step one. With 10 DDIM steps the UNet **predicts the clean chunk** (``"sample"``) instead of the
-          noise: the project measured a memorised window reproduced to 0.002 that way and to 0.09 with epsilon
-          (``GoalDiffusionConfig.prediction_type``).
+        - **UNet 64/128** instead of 512/1024/2048 (318.6 M -> 4.6 M UNet parameters; the 2194-wide FiLM
+          condition makes the paper's UNet larger than the low level's): the low level measured ~214 ms per
+          denoising pass of a 263 M UNet on one core, so the paper's 100-step chunk would take ~20-30 s.
+        - **DDIM 10 steps** instead of ancestral DDPM 100: a chunk of the small UNet costs 58 ms with 10 DDIM
+          steps and 317 ms with 100 DDPM steps. With 10 DDIM steps the UNet **predicts the clean chunk**
+          (``"sample"``) instead of the noise: the project measured a memorised window reproduced to 0.002 that
+          way and to 0.09 with epsilon (``GoalDiffusionConfig.prediction_type``).
         - **Images area-resized 128 -> 64, crop 38** instead of crop 76 at 128: the same field of view
-          (76/128 of the image), a quarter of the pixels. The ResNet dominates training (4 images per window);
-          at batch 32 a step costs 0.22 s at 64/38 against 0.75 s at 128/76 (146 vs 43 windows/s).
+          (76/128 of the image), a quarter of the pixels. The ResNets dominate training (4 images per window):
+          at batch 32 a step costs 0.95 s at 64/38 against 2.06 s at 128/76 (34 vs 16 windows/s).
 
-        Chunk (8 actions) on one core: ~30 ms (4 ResNet passes ~13 ms + 10 UNet passes).
+        Chunk (8 actions) on one core: 58 ms (the two ResNets on 2 x 2 images: 26 ms; 10 UNet passes).
         """
         encoder = ImageEncoderConfig(resize=IMAGE_SIZE // 2, crop=38)
         return cls(action_dim=action_dim, encoder=encoder, down_dims=(64, 128), num_inference_steps=10,
