@@ -75,7 +75,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                          device=str(device))
     factory = method.actor(str(run), args.task, options)
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
-                    n_videos=args.videos, obs_mode="pointcloud", max_episode_steps=args.max_steps,
+                    n_videos=args.videos, obs_mode=method.obs_mode, max_episode_steps=args.max_steps,
                     batch_envs=args.batch_envs, progress=not args.json,
                     meta={"run": str(run), "method": method.name,
                           # which weights: a resumed evaluation of a retrained run starts over

@@ -22,6 +22,7 @@ METHOD_PACKAGES: dict[str, str] = {
     "oracle": "learning.policies.oracle",
     "dp3": "learning.policies.dp3",
     "hp_cond5": "learning.policies.hp_cond5",
+    "dp": "learning.policies.dp",
 }
 DEFAULT_METHOD = "hp_scratch"
 
@@ -59,6 +60,7 @@ class Method:
     actor: ``actor(run, task, options)`` -> a picklable factory ``factory(env) -> policy`` with
         ``reset(episode_seed)`` and ``act(obs, info)``, which ``learning.eval.rollout.evaluate`` runs.
     eval_levels: the levels an evaluation needs trained (default: all of ``levels``).
+    obs_mode: the env observation mode (``dexcraft_pb.keys.OBS_MODES``) the actor reads in evaluation.
     """
 
     name: str
@@ -66,6 +68,7 @@ class Method:
     levels: Mapping[str, type]
     actor: Callable[[str, str, ActOptions], Callable[[Any], Any]]
     eval_levels: tuple[str, ...] = field(default=())
+    obs_mode: str = "pointcloud"
 
     def needed_levels(self) -> tuple[str, ...]:
         return self.eval_levels or tuple(self.levels)
