@@ -48,6 +48,12 @@ def _init_from(args: argparse.Namespace) -> dict[str, str] | None:
             "normalizer": args.normalizer or DEFAULT_NORMALIZER}
 
 
+def _demo_seeds(demos: str) -> set[int]:
+    from dexcraft_pb.demos.dataset import DemoDataset
+
+    return {int(s) for s in DemoDataset(demos).meta["seeds"]}
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     from learning.checkpoints import checkpoint_path, file_digest, has_checkpoint
     from learning.eval.rollout import evaluate
@@ -74,9 +80,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
                          execute_steps=args.execute_steps, demos=args.oracle, oracle_rule=args.oracle_rule,
                          device=str(device))
     factory = method.actor(str(run), args.task, options)
+    # the oracle follows the demo recorded from each seed: seeds its expert did not solve have none
+    only_seeds = _demo_seeds(args.oracle) if args.oracle else None
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode=method.obs_mode, max_episode_steps=args.max_steps,
-                    batch_envs=args.batch_envs, progress=not args.json,
+                    batch_envs=args.batch_envs, progress=not args.json, only_seeds=only_seeds,
                     meta={"run": str(run), "method": method.name,
                           # which weights: a resumed evaluation of a retrained run starts over
                           "checkpoints": {level: file_digest(checkpoint_path(run / level))
@@ -86,7 +94,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
                           **({"oracle_rule": args.oracle_rule} if args.oracle else {})})
     agg = info["aggregated"]
     if args.json:
-        print(json.dumps({"task": args.task, "eval_info": str(out / "eval_info.json"), **agg}))
+        skipped = {"skipped_seeds": info["skipped_seeds"]} if "skipped_seeds" in info else {}
+        print(json.dumps({"task": args.task, "eval_info": str(out / "eval_info.json"), **agg, **skipped}))
     else:
         lo, hi = agg["ci95"]
         rates = agg["stage_rates"]
@@ -97,6 +106,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if agg["median_closest_position_error"] is not None:
             print(f"  grasped episodes: the tool came within {100 * agg['median_closest_position_error']:.1f} cm and "
                   f"{agg['median_closest_rotation_error_deg']:.0f} deg of the goal (medians)")
+        if info.get("skipped_seeds"):
+            print(f"  {info['skipped_seeds']} seeds have no demo in {args.oracle} (the expert failed there): "
+                  "not evaluated")
     return 0
 
 

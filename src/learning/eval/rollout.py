@@ -19,7 +19,7 @@ import multiprocessing as mp
 import os
 import queue
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import Any
 
@@ -98,8 +98,12 @@ def _aggregate(results: list[dict[str, Any]], elapsed: float, resumed: int) -> d
 def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, workers: int = 1,
              out_dir: str | Path | None = None, n_videos: int = 2,
              meta: dict[str, Any] | None = None, obs_mode: str = "state",
-             max_episode_steps: int | None = None, batch_envs: int = 1, progress: bool = False) -> dict[str, Any]:
+             max_episode_steps: int | None = None, batch_envs: int = 1, progress: bool = False,
+             only_seeds: Collection[int] | None = None) -> dict[str, Any]:
     """Run ``episodes`` seeded episodes with ``workers`` processes; returns (and writes) the eval info.
+
+    ``only_seeds``: evaluate only the seeds of ``seed .. seed + episodes - 1`` in this set (the oracle's
+    demonstrations exist only for the seeds its expert solved); ``skipped_seeds`` in the info counts the rest.
 
     Each worker steps ``batch_envs`` environments together; a policy with ``act_batch`` (the hierarchical
     methods) then plans all of them in one call (``HierarchicalPolicy``), others act one by one. An episode's
@@ -113,7 +117,9 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
     if batch_envs < 1:
         raise ValueError(f"batch_envs must be at least 1, got {batch_envs}")
     with writing_folder(out_dir) if out_dir is not None else contextlib.nullcontext():
-        seeds = list(range(seed, seed + episodes))
+        seeds = [s for s in range(seed, seed + episodes) if only_seeds is None or s in only_seeds]
+        if not seeds:
+            raise DexcraftError(f"none of the seeds {seed}..{seed + episodes - 1} is among the seeds to evaluate")
         env_kwargs = {"obs_mode": obs_mode, **({"max_episode_steps": max_episode_steps} if max_episode_steps else {})}
         # what an episode's result depends on (the number of episodes and the first seed do not matter)
         identity = {"task": task, "meta": meta or {}, "env": env_kwargs, "batch_envs": batch_envs}
@@ -145,6 +151,7 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
             "seeds": seeds,
             **(meta or {}),
             "batch_envs": batch_envs,
+            **({"skipped_seeds": episodes - len(seeds)} if only_seeds is not None else {}),
             "per_episode": [{"episode_ix": i, **r} for i, r in enumerate(results)],
             "aggregated": _aggregate(results, elapsed, len(done)),
             "video_paths": [r["video"] for r in results if "video" in r],

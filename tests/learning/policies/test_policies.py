@@ -163,10 +163,13 @@ def test_train_and_eval_cli_end_to_end(demos, tmp_path):
                  "--execute-steps", "5", "--out", str(tmp_path / "exec5")]) == 2
     assert not (tmp_path / "exec5").exists()
     # ground-truth sub-goals of the demos recorded from the same seeds, in a folder of their own
-    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "2", "--max-steps", "8",
+    # (seed 2 has no demo, as where the expert failed: it is skipped and counted, not an error)
+    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "3", "--max-steps", "8",
                  "--seed", "0", "--oracle", str(demos), "--videos", "0"]) == 0
     oracle = json.loads((run / "eval_lighter_oracle" / "eval_info.json").read_text())
-    assert oracle["oracle"] == str(demos) and oracle["seeds"] == [0, 1]
+    assert oracle["oracle"] == str(demos) and oracle["seeds"] == [0, 1] and oracle["skipped_seeds"] == 1
+    assert main(["eval", "--run", str(run), "--task", "lighter", "--episodes", "2", "--seed", "5",
+                 "--oracle", str(demos), "--out", str(tmp_path / "no_demo")]) == 2  # no seed with a demo
     assert json.loads((run / "eval_lighter" / "eval_info.json").read_text()) == info
 
 
