@@ -8,11 +8,20 @@ weights do not change the cost of a step, and an untrained policy runs every epi
 from __future__ import annotations
 
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from dexcraft_pb.benchmarks import machine_info
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its children that have ended (the evaluation's workers)."""
+    import resource
+
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
 
 
 def _scratch_run(task: str, root: Path) -> Path:
@@ -33,7 +42,9 @@ def bench_eval(task: str = "pliers", run: str | Path | None = None, method: str 
     """Episodes per minute of ``episodes`` evaluation episodes (``max_steps`` long at most) per batch size.
 
     Returns ``settings`` (one entry per batch size: ``batch_envs``, ``episodes_per_min``, ``env_steps_per_s``,
-    ``eval_s``), ``episodes_per_min`` of the last setting and ``speedup`` (last over first).
+    ``eval_s``, and ``cpu_s`` / ``cpu_episodes_per_min`` by the CPU time of this process and its finished
+    workers — the figures to compare on a shared machine, where the clock counts other jobs' time too),
+    ``episodes_per_min`` of the last setting and ``speedup`` / ``cpu_speedup`` (last over first).
     """
     from learning.eval.rollout import evaluate
     from learning.policies.registry import ActOptions, get_method
@@ -43,14 +54,18 @@ def bench_eval(task: str = "pliers", run: str | Path | None = None, method: str 
         factory = get_method(method).actor(str(run_dir), task, ActOptions())
         settings = []
         for n in batch_envs:
+            cpu_before = _cpu_seconds()
             info = evaluate(task, factory, episodes, seed=200_000, workers=workers, obs_mode="pointcloud",
                             max_episode_steps=max_steps, batch_envs=n)
+            cpu_s = _cpu_seconds() - cpu_before
             agg = info["aggregated"]
             steps = sum(r["length"] for r in info["per_episode"])
-            settings.append({"batch_envs": n, "eval_s": agg["eval_s"],
+            settings.append({"batch_envs": n, "eval_s": agg["eval_s"], "cpu_s": round(cpu_s, 2),
                              "episodes_per_min": round(60 * episodes / agg["eval_s"], 2),
+                             "cpu_episodes_per_min": round(60 * episodes / cpu_s, 2),
                              "env_steps_per_s": round(steps / agg["eval_s"], 1)})
     return {"task": task, "method": method, "episodes": episodes, "max_steps": max_steps, "workers": workers,
             "settings": settings, "episodes_per_min": settings[-1]["episodes_per_min"],
             "speedup": round(settings[-1]["episodes_per_min"] / settings[0]["episodes_per_min"], 2),
+            "cpu_speedup": round(settings[-1]["cpu_episodes_per_min"] / settings[0]["cpu_episodes_per_min"], 2),
             "machine": machine_info()}

@@ -185,9 +185,10 @@ def cmd_bench_eval(args: argparse.Namespace) -> int:
         print(json.dumps(figures))
     else:
         for s in figures["settings"]:
-            print(f"{args.task}: --batch-envs {s['batch_envs']}: {s['episodes_per_min']} episodes/min "
-                  f"({s['env_steps_per_s']} env steps/s, {args.workers} worker(s))")
-        print(f"speed-up {figures['speedup']}x")
+            print(f"{args.task}: --batch-envs {s['batch_envs']}: {s['episodes_per_min']} episodes/min by the clock, "
+                  f"{s['cpu_episodes_per_min']} per CPU minute ({s['env_steps_per_s']} env steps/s, "
+                  f"{args.workers} worker(s))")
+        print(f"speed-up {figures['speedup']}x by the clock, {figures['cpu_speedup']}x by CPU time")
     return 0
 
 
