@@ -11,7 +11,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from dexcraft_pb.demos.dataset import DemoDataset
-from dexcraft_pb.demos.mimicgen import pose7_to_matrix, transform_segment
+from dexcraft_pb.demos.retarget import pose7_to_matrix, transform_segment
 
 from .test_dataset import _write
 
@@ -84,14 +84,14 @@ def test_kill_during_augment_then_resume_gives_exactly_n(tmp_path):
 
 
 def _segment(eef, tool, frame="goal"):
-    from dexcraft_pb.demos.mimicgen import SourceSegment
+    from dexcraft_pb.demos.retarget import SourceSegment
 
     return SourceSegment(eef=eef, fingers=np.zeros((len(eef), 16)), ref=np.eye(4), tool=tool, frame=frame,
                          stages=(1, 2))
 
 
 def test_in_hand_correction_moves_the_new_tool_along_the_source_tool_path():
-    from dexcraft_pb.demos.mimicgen import in_hand_correction
+    from dexcraft_pb.demos.retarget import in_hand_correction
 
     rng = np.random.default_rng(2)
     eef = _random_poses(rng, 15)
@@ -105,7 +105,7 @@ def test_in_hand_correction_moves_the_new_tool_along_the_source_tool_path():
 
 
 def test_lift_ends_when_the_hand_leaves_its_vertical_line():
-    from dexcraft_pb.demos.mimicgen import lift_frames, relative_motion
+    from dexcraft_pb.demos.retarget import lift_frames, relative_motion
 
     eef = np.tile(np.eye(4), (30, 1, 1))
     eef[:, 2, 3] = np.linspace(0.1, 0.3, 30)  # straight up ...
@@ -121,7 +121,7 @@ def test_lift_ends_when_the_hand_leaves_its_vertical_line():
 
 
 def test_split_source_merges_goal_relative_stages():
-    from dexcraft_pb.demos.mimicgen import split_source
+    from dexcraft_pb.demos.retarget import split_source
 
     length = 12
     stage = np.array([0] * 4 + [1] * 5 + [2] * 3)

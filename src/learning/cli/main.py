@@ -98,7 +98,12 @@ def build_parser() -> Parser:
                          help="observation mode stored (default: %(default)s)")
     _json_flag(collect)
     collect.set_defaults(func=sim.cmd_demos_collect)
-    augment = demos.add_parser("augment", help="MimicGen: generate demos from source demos (resumable)")
+    from dexcraft_pb.demos.mimicgen_config import SCHEME_NAMES
+
+    augment = demos.add_parser("augment", help="MimicGen: generate demos from source demos (resumable)",
+                               description="Generate --num successful demos from a few source demos by MimicGen's "
+                                           "object-centric re-targeting, each checked in the simulator. The folder "
+                                           "records its scheme and first seed; a rerun resumes it with both.")
     augment.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     augment.add_argument("--sources", required=True, help="source dataset folder")
     augment.add_argument("--num", type=positive, required=True, help="successful demos to generate")
@@ -106,6 +111,13 @@ def build_parser() -> Parser:
     augment.add_argument("--seed", type=seed, default=10_000, help="first episode seed (default: %(default)s)")
     augment.add_argument("--interpolation-steps", type=positive, default=50,
                          help="steps between subtask segments (default: %(default)s, appendix A.3)")
+    augment.add_argument("--scheme", choices=SCHEME_NAMES, default="port",
+                         help="'port': this port's fixes (lift, in-hand correction, merged align+trigger, trigger "
+                              "extension, commanded targets); 'paper': the plain MimicGen scheme. Recorded in the "
+                              "folder's meta.json; resuming with the other is refused (default: %(default)s)")
+    augment.add_argument("--workers", type=positive, default=1,
+                         help="worker processes for the attempts; the folder holds the same demos for any count "
+                              "(default: %(default)s)")
     _json_flag(augment)
     augment.set_defaults(func=sim.cmd_demos_augment)
     from dexcraft_pb.demos.teleop import KEYMAP_TEXT

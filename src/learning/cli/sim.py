@@ -209,22 +209,25 @@ def cmd_demos_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_demos_augment(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from dexcraft_pb.demos.collect import first_demo_bytes
-    from dexcraft_pb.demos.mimicgen import MimicGenConfig, augment
+    from dexcraft_pb.demos.mimicgen import augment
+    from dexcraft_pb.demos.mimicgen_config import scheme_config
 
     check_output_dir(args.out, first_demo_bytes(args.task, like=args.sources))
+    config = replace(scheme_config(args.scheme), interpolation_steps=args.interpolation_steps)
     try:
-        summary = augment(args.task, args.sources, args.num, args.out, seed=args.seed,
-                          config=MimicGenConfig(interpolation_steps=args.interpolation_steps),
-                          progress=not args.json)
+        summary = augment(args.task, args.sources, args.num, args.out, seed=args.seed, config=config,
+                          progress=not args.json, workers=args.workers)
     except ValueError as err:
         raise DexcraftError(str(err)) from None
     if args.json:
         print_json_last(summary)
     else:
-        print(f"{summary['num_trajectories']} generated {args.task} demos in {summary['out']}: generation "
-              f"success {summary['generation_success_rate']:.0%} of {summary['attempted']} attempts; "
-              f"failures {summary['failure_reasons']}")
+        print(f"{summary['num_trajectories']} generated {args.task} demos ({summary['scheme']} scheme) in "
+              f"{summary['out']}: generation success {summary['generation_success_rate']:.0%} of "
+              f"{summary['attempted']} attempts; failures {summary['failure_reasons']}")
     return 0
 
 
