@@ -5,8 +5,10 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
@@ -55,26 +57,44 @@ AUGMENT = """
 import sys
 from dexcraft_pb.demos.mimicgen import MimicGenConfig, augment
 augment("lighter", sys.argv[1], 6, sys.argv[2], config=MimicGenConfig(interpolation_steps=5),
-        progress=False, keep_failures=True)
+        progress=False, keep_failures=True, workers=int(sys.argv[3]))
 """
 
 
-def test_kill_during_augment_then_resume_gives_exactly_n(tmp_path):
+def _children(pid: int) -> list[int]:
+    return [int(c) for task in Path(f"/proc/{pid}/task").iterdir()
+            for c in (task / "children").read_text().split()]
+
+
+def _running(pid: int) -> bool:
+    try:  # a zombie (exited, not yet reaped by whoever inherited it) is not running
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_kill_during_augment_then_resume_gives_exactly_n(tmp_path, workers):
     sources = _write(tmp_path, n=1, steps=6, obs_mode="state")
     out = tmp_path / "aug"
     env = {**os.environ, "RL_WARNINGS": "0"}
-    proc = subprocess.Popen([sys.executable, "-c", AUGMENT, str(sources), str(out)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cmd = [sys.executable, "-c", AUGMENT, str(sources), str(out), str(workers)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline:  # kill once some, but not all, trajectories exist
         if out.is_dir() and len(list(out.glob("traj_*"))) >= 2:
             break
         time.sleep(0.02)
+    children = _children(proc.pid) if sys.platform.startswith("linux") else []
+    assert workers == 1 or len(children) >= workers
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert len(list(out.glob("traj_*"))) < 6
-    subprocess.run([sys.executable, "-c", AUGMENT, str(sources), str(out)], env=env, check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
+    deadline = time.time() + 10
+    while any(_running(c) for c in children) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(_running(c) for c in children)  # the workers died with their parent
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
     ds = DemoDataset(out)
     assert len(ds) == 6
     seeds = ds.meta["seeds"]

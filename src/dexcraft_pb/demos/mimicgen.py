@@ -12,9 +12,11 @@ simulator decides whether the new demo works, and only successful ones are kept,
 A subtask ends a random 5–10 steps after its source stage ends (MimicGen's subtask end offsets), and a small
 Gaussian noise is added to the arm actions.
 
-What the plain scheme (``PAPER_CONFIG``) got wrong here, and the defaults change (generation success from 5
-expert sources, plain on 30 attempts -> defaults on the attempts for 100 demos: spray bottle 30 -> 99%,
-dispenser 27 -> 99%, pliers 37 -> 100%, stapler 0 -> 90%, pen 0 -> 54%):
+Two schemes have names (:mod:`~dexcraft_pb.demos.mimicgen_config`, ``--scheme``): "paper" is the plain MimicGen
+scheme (``PAPER_CONFIG``), "port" (the default) this port's fixes of it. What the plain scheme got wrong here,
+and the port changes (generation success from 5 expert sources, plain on 30 attempts -> defaults on the
+attempts for 100 demos: spray bottle 30 -> 99%, dispenser 27 -> 99%, pliers 37 -> 100%, stapler 0 -> 90%,
+pen 0 -> 54%):
 
 - The goal-relative segment starts with the tool on the table beside the *source's* goal; moved with the new
   goal, that start lies up to 0.2 m off (often under the table), and the 50-step interpolation dragged the
@@ -31,7 +33,8 @@ dispenser 27 -> 99%, pliers 37 -> 100%, stapler 0 -> 90%, pen 0 -> 54%):
 - Commanded TCP targets are replayed, not measured poses (``targets``), as MimicGen replays controller targets.
 
 Generation runs with state observations only; the point clouds of a kept demo are made by replaying its actions
-in an env of the dataset's obs mode (``augment``).
+in an env of the dataset's obs mode (``augment``). Attempts can run in worker processes: each is a function of
+its seed alone, and their outcomes are written in attempt order, so the folder is the same for any worker count.
 """
 
 from __future__ import annotations
