@@ -113,8 +113,9 @@ def build_parser() -> Parser:
                          help="steps between subtask segments (default: %(default)s, appendix A.3)")
     augment.add_argument("--scheme", choices=SCHEME_NAMES, default="port",
                          help="'port': this port's fixes (lift, in-hand correction, merged align+trigger, trigger "
-                              "extension, commanded targets); 'paper': the plain MimicGen scheme. Recorded in the "
-                              "folder's meta.json; resuming with the other is refused (default: %(default)s)")
+                              "extension, commanded targets, nearest sources); 'paper': the plain MimicGen scheme. "
+                              "Recorded in the folder's meta.json; resuming with the other is refused "
+                              "(default: %(default)s)")
     augment.add_argument("--workers", type=positive, default=1,
                          help="worker processes for the attempts; the folder holds the same demos for any count "
                               "(default: %(default)s)")
