@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,3 +178,12 @@ def test_reobserve_renders_clouds_and_refuses_a_changed_scene(tmp_path):
     (root / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(DatasetError, match="does not replay"):
         reobserve_demos(root, tmp_path / "other", progress=False)
+
+
+def test_a_dataset_written_to_a_relative_folder_reads_back(tmp_path, monkeypatch):
+    from dexcraft_pb.demos.dataset import DemoDataset
+    from tests.learning.random_demos import record_random_demos
+
+    monkeypatch.chdir(tmp_path)  # tox and users pass relative --out folders
+    record_random_demos(Path("relative_demos"), "pliers", episodes=1, steps=3)
+    assert len(DemoDataset(tmp_path / "relative_demos")) == 1

@@ -126,7 +126,8 @@ def write_tensordict(td: TensorDict, folder: Path) -> None:
         write_new_file(folder / f"{key}.memmap", value.contiguous().view(torch.uint8).numpy())
     like = td.memmap_like(folder, num_threads=0, existsok=True)
     for key, leaf in like.items(include_nested=True, leaves_only=True):
-        if Path(leaf.filename) != folder / f"{key}.memmap":  # tensordict names its files otherwise: stop here
+        # tensordict names its files otherwise: stop here (it reports absolute paths, the folder may be relative)
+        if Path(leaf.filename).resolve() != (folder / f"{key}.memmap").resolve():
             raise RuntimeError(f"tensordict maps {key!r} from {leaf.filename}, not {key}.memmap")
     del like
 
