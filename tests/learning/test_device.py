@@ -145,6 +145,23 @@ def test_bf16_on_the_cpu_trains_and_the_run_acts_in_float32(demos: Path, tmp_pat
     assert chunk.dtype == torch.float32 and chunk.isfinite().all()
 
 
+@pytest.mark.parametrize("level", ["low", "high"])
+def test_bf16_keeps_the_loss_curve_200_steps_in(level: str, demos: Path, tmp_path: Path) -> None:
+    """Same seed, same data: bf16 autocast's loss after 200 steps (mean of the last 5 logged) within 2% of float32's
+    (the same batches and noise are drawn, so only the precision differs)."""
+    def mean_tail(run: Path) -> float:
+        tail = _losses(run)[-5:]
+        return sum(tail) / len(tail)
+
+    runs = {}
+    for amp in ("off", "bf16"):
+        runs[amp] = tmp_path / amp
+        argv = [a if a != "4" else "200" for a in _train_cli(demos, runs[amp], level, "--amp", amp)]
+        assert main([*argv, "--batch-size", "8"]) == 0
+    fp32, bf16 = mean_tail(runs["off"]), mean_tail(runs["bf16"])
+    assert abs(bf16 - fp32) <= 0.02 * abs(fp32), (fp32, bf16)
+
+
 def test_a_cpu_checkpoint_loads_on_the_cpu_and_acts(demos: Path, tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     run = tmp_path / "run"
