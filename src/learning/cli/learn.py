@@ -74,9 +74,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
                          execute_steps=args.execute_steps, demos=args.oracle, oracle_rule=args.oracle_rule,
                          device=str(device))
     factory = method.actor(str(run), args.task, options)
+    if args.ray is not None:  # the workers may not see the run: its levels travel with the tasks
+        from learning.eval.ray_eval import ShippedRun
+
+        factory = ShippedRun(method.name, str(run), args.task, options)
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,
                     n_videos=args.videos, obs_mode=method.obs_mode, max_episode_steps=args.max_steps,
-                    batch_envs=args.batch_envs, progress=not args.json,
+                    batch_envs=args.batch_envs, progress=not args.json, ray=args.ray,
                     meta={"run": str(run), "method": method.name,
                           # which weights: a resumed evaluation of a retrained run starts over
                           "checkpoints": {level: file_digest(checkpoint_path(run / level))

@@ -189,7 +189,8 @@ def build_parser() -> Parser:
     evaluate.add_argument("--run", required=True, help="run folder holding the method's levels (high/ and low/)")
     evaluate.add_argument("--task", type=task_name, required=True, help="one of: " + ", ".join(TASK_NAMES))
     evaluate.add_argument("--episodes", type=positive, default=100, help="episodes (default: %(default)s)")
-    evaluate.add_argument("--workers", type=positive, default=1, help="worker processes (default: %(default)s)")
+    evaluate.add_argument("--workers", type=positive, default=1,
+                          help="worker processes, or Ray tasks with --ray (default: %(default)s)")
     evaluate.add_argument("--batch-envs", type=positive, default=8, metavar="N",
                           help="environments each worker steps together, planned in one policy call (the "
                                "networks always see N rows, so a seed's result depends on N but never on the "
@@ -212,6 +213,10 @@ def build_parser() -> Parser:
     evaluate.add_argument("--videos", type=count, default=2, help="GIFs of the first episodes (default: 2)")
     evaluate.add_argument("--out", help="output folder (default: RUN/eval_TASK, RUN/eval_TASK_oracle with --oracle)")
     evaluate.add_argument("--max-steps", type=positive, help="episode length (default: the task's)")
+    evaluate.add_argument("--ray", metavar="ADDRESS",
+                          help="run the --workers chunks of seeds as tasks on a Ray cluster (an address, or auto "
+                               "for the one `ray start --head` started here; needs the 'cluster' extra); the run's "
+                               "levels travel through Ray's object store and the results come back here")
     add_device_flags(evaluate)  # the policy's networks inside each (CPU) worker process
     _json_flag(evaluate)
     evaluate.set_defaults(func=learn.cmd_eval)
@@ -305,6 +310,9 @@ def build_parser() -> Parser:
     from learning.cli.pretrain_learn import add_pretrain_parsers  # pretrain, eval-pretrain
 
     add_pretrain_parsers(sub, positive, _json_flag)
+    from learning.cli.matrix import add_matrix_parser  # matrix
+
+    add_matrix_parser(sub)
     return parser
 
 

@@ -19,7 +19,7 @@ import multiprocessing as mp
 import os
 import queue
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -98,8 +98,12 @@ def _aggregate(results: list[dict[str, Any]], elapsed: float, resumed: int) -> d
 def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, workers: int = 1,
              out_dir: str | Path | None = None, n_videos: int = 2,
              meta: dict[str, Any] | None = None, obs_mode: str = "state",
-             max_episode_steps: int | None = None, batch_envs: int = 1, progress: bool = False) -> dict[str, Any]:
+             max_episode_steps: int | None = None, batch_envs: int = 1, progress: bool = False,
+             ray: str | None = None) -> dict[str, Any]:
     """Run ``episodes`` seeded episodes with ``workers`` processes; returns (and writes) the eval info.
+
+    With ``ray`` (a cluster address, or ``"auto"``) the ``workers`` chunks of seeds run as Ray tasks instead
+    (``learning.eval.ray_eval``); every result comes back to this process, which writes the folder as here.
 
     Each worker steps ``batch_envs`` environments together; a policy with ``act_batch`` (the hierarchical
     methods) then plans all of them in one call (``HierarchicalPolicy``), others act one by one. An episode's
@@ -134,7 +138,13 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
 
         start = time.perf_counter()
         try:
-            _run_all(task, factory, todo, workers, video_dir, video_seeds, env_kwargs, batch_envs, finished)
+            if ray is None:
+                _run_all(task, factory, todo, workers, video_dir, video_seeds, env_kwargs, batch_envs, finished)
+            else:
+                from learning.eval.ray_eval import ray_run_all
+
+                ray_run_all(ray, task, factory, _chunks(todo, workers), video_dir, video_seeds, env_kwargs,
+                            batch_envs, finished)
         finally:
             if bar is not None:
                 bar.close()
@@ -214,9 +224,8 @@ def _run_all(task: str, factory: PolicyFactory, seeds: list[int], workers: int, 
     """Every episode of ``seeds``, each handed to ``finished`` as it ends (in the order episodes end)."""
     if not seeds:
         return
-    workers = max(1, min(workers, len(seeds)))
-    # Round-robin split; the first n_videos seeds record GIFs (in whichever worker runs them).
-    chunks = [seeds[i::workers] for i in range(workers)]
+    chunks = _chunks(seeds, workers)
+    workers = len(chunks)
     jobs = [(task, factory, chunk, video_dir, video_seeds & set(chunk), env_kwargs, batch_envs) for chunk in chunks]
     if workers == 1:
         _run_seeds(*jobs[0], finished)
@@ -250,6 +259,13 @@ def _run_all(task: str, factory: PolicyFactory, seeds: list[int], workers: int, 
             process.join()
 
 
+def _chunks(seeds: list[int], workers: int) -> list[list[int]]:
+    """Round-robin split into at most ``workers`` chunks; the first n_videos seeds record GIFs (in whichever
+    worker runs them)."""
+    workers = max(1, min(workers, len(seeds)))
+    return [seeds[i::workers] for i in range(workers)] if seeds else []
+
+
 def _worker(job: tuple[Any, ...], results: Any, parent: int) -> None:
     exit_with_parent(parent)
     try:
@@ -277,7 +293,15 @@ class _Slot:
 
 def _run_seeds(task: str, factory: PolicyFactory, seeds: list[int], video_dir: str | None, video_seeds: set[int],
                env_kwargs: dict[str, Any], batch_envs: int, finished: Callable[[dict[str, Any]], None]) -> None:
-    """``seeds`` on ``batch_envs`` environments stepped together (episodes start as slots free up)."""
+    """``seeds`` on ``batch_envs`` environments stepped together, each result handed to ``finished``."""
+    for result in episode_stream(task, factory, seeds, video_dir, video_seeds, env_kwargs, batch_envs):
+        finished(result)
+
+
+def episode_stream(task: str, factory: PolicyFactory, seeds: list[int], video_dir: str | None,
+                   video_seeds: set[int], env_kwargs: dict[str, Any], batch_envs: int) -> Iterator[dict[str, Any]]:
+    """The results of ``seeds`` on ``batch_envs`` environments stepped together (episodes start as slots free
+    up), each as its episode ends."""
     import torch
 
     torch.set_num_threads(1)
@@ -303,7 +327,7 @@ def _run_seeds(task: str, factory: PolicyFactory, seeds: list[int], video_dir: s
                 actions = [s.policy.act(s.episode.obs, s.episode.info) for s in active]
             for slot, action in zip(active, actions, strict=True):
                 if slot.episode.step(action):
-                    finished(_finish(slot, video_dir))
+                    yield _finish(slot, video_dir)
             step += 1
 
 
