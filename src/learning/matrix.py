@@ -226,7 +226,7 @@ def run_ray(cells: Sequence[Cell], cwd: str | os.PathLike[str], address: str, pr
         return schedule(cells, start, wait, progress)
     finally:
         for ref in running:
-            ray.cancel(ref, force=True)
+            ray.cancel(ref)  # a KeyboardInterrupt in the task, which stops its command too
 
 
 def relocated(cell: Cell, base: Path) -> Cell:
