@@ -1,8 +1,9 @@
 """``dexcraft pretrain`` and ``dexcraft eval-pretrain``: the canonical low level on G2D-Pretrain folders.
 
-``pretrain --data DIR [--data DIR2 ...] --config laptop|paper --out RUN [--steps N] [--seed S] [--batch-size B]``
-trains it (resumable); ``eval-pretrain --run RUN --data HELD_OUT_DIR --episodes N [--seed S] [--out DIR]
-[--json]`` replays held-out scenes with the floating Shadow hand and reports grasp-and-lift success.
+``pretrain --data DIR [--data DIR2 ...] --config laptop|paper --out RUN [--steps N] [--seed S] [--batch-size B]
+[--zero-goal]`` trains it (resumable; ``--zero-goal``: the goal-zeroed low level that ``dp3_pt`` fine-tunes);
+``eval-pretrain --run RUN --data HELD_OUT_DIR --episodes N [--seed S] [--out DIR] [--json]`` replays held-out
+scenes with the floating Shadow hand and reports grasp-and-lift success.
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ def add_pretrain_parsers(sub: Any, positive: Callable[[str], int],
     pre.add_argument("--batch-size", type=positive, help="windows per step (default: the --config preset's)")
     pre.add_argument("--seed", type=int, default=0, help="seed of weights, batches and noise (default: %(default)s)")
     pre.add_argument("--threads", type=positive, default=2, help="torch threads (default: %(default)s)")
+    pre.add_argument("--zero-goal", action="store_true",
+                     help="feed an all-zero goal (the DP3-PT baseline's pretraining, which train low --method dp3_pt "
+                          "--init-from fine-tunes; default: the stage-end keypoints, for hp_pretrain)")
     add_device_flags(pre, amp=True)
     json_flag(pre)
     pre.set_defaults(func=cmd_pretrain)
@@ -57,7 +61,8 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     check_amp(args.amp, device)
     torch.set_num_threads(args.threads)
     summary = pretrain_low(args.data, args.out, preset=args.config, steps=args.steps, batch_size=args.batch_size,
-                           seed=args.seed, progress=not args.json, device=device, amp=args.amp)
+                           seed=args.seed, progress=not args.json, device=device, amp=args.amp,
+                           zero_goal=args.zero_goal)
     if args.json:
         print(json.dumps(summary))
     else:

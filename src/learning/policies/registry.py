@@ -23,6 +23,7 @@ METHOD_PACKAGES: dict[str, str] = {
     "dp3": "learning.policies.dp3",
     "hp_cond5": "learning.policies.hp_cond5",
     "dp": "learning.policies.dp",
+    "dp3_pt": "learning.policies.dp3_pt",
 }
 DEFAULT_METHOD = "hp_scratch"
 

@@ -4,7 +4,8 @@ The low level of ``hp_pretrain`` (``CanonicalDiffusionPolicy``, hand ``shadow``)
 (:class:`~learning.data.canonical.PretrainWindows`): the stored point clouds (re-rendered where a folder keeps
 none), the stage-end keypoints ``goal_hand_kp`` as sub-goals, canonical states and 28-D actions. EMA, atomic
 checkpoints, exact resume, the loss curve and the progress bar are the trainer's (``learning.train.trainer``).
-``dexcraft train low --method hp_pretrain --init-from RUN`` fine-tunes the result.
+``dexcraft train low --method hp_pretrain --init-from RUN`` fine-tunes the result. With ``zero_goal`` the goal
+keypoints are zeroed (the DP3-PT baseline's pretraining), and ``--method dp3_pt`` fine-tunes that run instead.
 """
 
 from __future__ import annotations
@@ -22,17 +23,19 @@ from learning.train.run import level_config, refuse_another_policy_config
 from learning.train.trainer import seed_everything, train
 
 PRETRAIN_METHOD = "hp_pretrain"
+ZERO_GOAL_PRETRAIN_METHOD = "dp3_pt"  # the method whose low level a goal-zeroed pretraining run initialises
 
 
 def pretrain_low(data: Sequence[str | Path], out: str | Path, preset: str = "laptop", steps: int | None = None,
                  batch_size: int | None = None, seed: int = 0, progress: bool = True, stop_after: int | None = None,
                  overrides: dict[str, Any] | None = None, device: str | torch.device = "cpu",
-                 amp: str = "off") -> dict[str, Any]:
+                 amp: str = "off", zero_goal: bool = False) -> dict[str, Any]:
     """Pretrain (or resume) the canonical low level on the G2D-Pretrain folders ``data`` into ``out`` (on
-    ``device``, in ``amp`` precision: ``learning.train.trainer.train``)."""
+    ``device``, in ``amp`` precision: ``learning.train.trainer.train``); ``zero_goal``: with its goal input zeroed
+    (resuming a run of the other kind is refused, as any other change of the policy config)."""
     seed_everything(seed)  # the weights below are drawn from this seed
     config: CanonicalDiffusionConfig = level_config(CanonicalDiffusionPolicy, preset,
-                                                    {**(overrides or {}), "hand": "shadow"})
+                                                    {**(overrides or {}), "hand": "shadow", "zero_goal": zero_goal})
     refuse_another_policy_config(out, config)
     assert config.training is not None and config.network is not None
     training = config.training.for_run(steps, batch_size, seed)
@@ -41,7 +44,8 @@ def pretrain_low(data: Sequence[str | Path], out: str | Path, preset: str = "lap
     try:
         policy = CanonicalDiffusionPolicy(config)
         policy.prepare(sampler)
-        meta = {"name": "pretrain low", "kind": policy.kind, "method": PRETRAIN_METHOD, "task": TASK_NAME,
+        method = ZERO_GOAL_PRETRAIN_METHOD if zero_goal else PRETRAIN_METHOD
+        meta = {"name": "pretrain low", "kind": policy.kind, "method": method, "task": TASK_NAME,
                 "hand": "shadow", "data": [str(d) for d in data], "num_trajectories": len(sampler),
                 "num_frames": sampler.num_frames, "policy_config": config.to_dict(),
                 "batch_size": training.batch_size}

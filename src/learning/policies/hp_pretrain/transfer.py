@@ -5,6 +5,8 @@ the observation encoder and keeps the decoder as freshly initialised (appendix C
 normalisers are the task data's (``normalizer="task"``, the default: a LEAP task's joint ranges are not the
 Shadow grasps') or the pretraining run's (``"pretrain"``). The EMA weights are loaded where the run kept them
 (they are what the pretrained policy acts with). What was loaded from where goes into the new run's metadata.
+A goal-zeroed low level (``dp3_pt``) loads only a goal-zeroed pretraining run (``dexcraft pretrain --zero-goal``),
+a goal-conditioned one only a goal-conditioned run.
 """
 
 from __future__ import annotations
@@ -38,6 +40,11 @@ def pretrained_weights(run: str | Path, config: CanonicalDiffusionConfig) -> tup
         source = CanonicalDiffusionConfig.from_dict(saved)
     except (TypeError, ValueError) as err:
         raise DexcraftError(f"--init-from {run}: not a canonical (28-D) low level ({err})") from None
+    if source.zero_goal != config.zero_goal:  # the goal input is the one difference a user names by method
+        raise DexcraftError(f"--init-from {run}: " + (
+            "pretrained with its goal zeroed (dexcraft pretrain --zero-goal), but this low level reads its sub-goal"
+            if source.zero_goal else "a goal-conditioned pretraining run, but this low level has its goal zeroed "
+                                     "(pretrain it with dexcraft pretrain --zero-goal)"))
     if source.architecture() != config.architecture():
         differ = sorted(k for k, v in config.architecture().items() if source.architecture().get(k) != v)
         raise DexcraftError(f"--init-from {run}: another architecture (differs in {', '.join(differ)}; "
