@@ -27,7 +27,8 @@ pytest.importorskip("tox")
 
 ROOT = Path(__file__).resolve().parents[1]
 TOX_INI = ROOT / "tox.ini"
-METHODS = ("hpscratch", "hppretrain", "dp3", "oracle")  # the factor names of the matrix's methods
+METHODS = ("hpscratch", "hppretrain", "dp3", "dp3pt", "oracle")  # the factor names of the matrix's methods
+PRETRAIN_ENVS = {"pretrain", "pretrain-dp3"}  # the goal-conditioned pretraining (hppretrain) and the goal-zeroed one
 BUDGETS = {"d20": 20, "d50": 50, "d100": 100}
 PROTOCOL_VARS = ("EPISODES", "EVAL_SEED", "TRAIN_SEED", "STEPS_LOW", "STEPS_HIGH")
 TUNING_SEEDS = range(100_000, 100_100)
@@ -82,7 +83,7 @@ def test_tox_lists_exactly_the_matrix_and_the_named_envs():
     per_task = {f"{kind}-{task}" for kind in ("expert", "sources", "mimicgen") for task in TASK_NAMES}
     methods = set().union(*map(_matrix, METHODS))
     smoke = {f"smoke-{method}" for method in METHODS}
-    assert set(listed) == {"py311", "lint", "pretrain"} | per_task | methods | smoke
+    assert set(listed) == {"py311", "lint"} | PRETRAIN_ENVS | per_task | methods | smoke
     # factor names are the CLI's method names without underscores
     assert set(METHODS) <= {name.replace("_", "") for name in method_names()}
 
@@ -90,7 +91,7 @@ def test_tox_lists_exactly_the_matrix_and_the_named_envs():
 def test_labels_select_the_table_and_the_smoke_runs(config):
     labelled = {label: {name for name, env in config.items() if label in env["labels"]} for label in
                 ("table1", "smoke")}
-    prerequisites = {"pretrain"} | {f"{kind}-{task}" for kind in ("sources", "mimicgen") for task in TASK_NAMES}
+    prerequisites = PRETRAIN_ENVS | {f"{kind}-{task}" for kind in ("sources", "mimicgen") for task in TASK_NAMES}
     assert labelled["table1"] == set().union(*map(_matrix, METHODS)) | prerequisites
     assert labelled["smoke"] == {f"smoke-{method}" for method in METHODS}
 
@@ -155,20 +156,28 @@ def test_the_protocol_comes_from_the_environment(env, episodes, eval_seed, train
 
 
 def test_spray_bottle_trains_its_hp_low_levels_on_perturbed_subgoals(config):
-    for method in ("hpscratch", "hppretrain", "oracle", "dp3"):
+    for method in ("hpscratch", "hppretrain", "oracle", "dp3", "dp3pt"):
         for name in _matrix(method):
             (low,) = _commands(config[name], "dexcraft train low")
             noisy = _option(low, "--goal-noise") == "0.03" and _option(low, "--goal-rotation-noise") == "10"
-            assert noisy == (name.split("-")[1] == "spray_bottle" and method != "dp3"), name
+            assert noisy == (name.split("-")[1] == "spray_bottle" and method not in ("dp3", "dp3pt")), name
 
 
 def test_methods_share_the_runs_they_build_on(config):
-    """hppretrain starts from the one pretraining run; the oracle evaluates HP-Scratch's low level of the same
-    budget (its training command is HP-Scratch's, so it resumes that run) on expert demos of its own eval seeds."""
+    """hppretrain starts from the one pretraining run and dp3pt from the goal-zeroed one on the same G2D-Pretrain
+    set; the oracle evaluates HP-Scratch's low level of the same budget (its training command is HP-Scratch's, so
+    it resumes that run) on expert demos of its own eval seeds."""
     (pretrain,) = _commands(config["pretrain"], "dexcraft pretrain --data")
-    for name in _matrix("hppretrain"):
-        (low,) = _commands(config[name], "dexcraft train low")
-        assert _option(low, "--init-from") == _option(pretrain, "--out") and "pretrain" in config[name]["depends"]
+    (zero_goal,) = _commands(config["pretrain-dp3"], "dexcraft pretrain --zero-goal")
+    assert _option(zero_goal, "--data") == _option(pretrain, "--data") and "--zero-goal" not in pretrain
+    assert _option(zero_goal, "--out") != _option(pretrain, "--out")
+    assert _commands(config["pretrain-dp3"], "dexcraft pretrain-data") == _commands(config["pretrain"],
+                                                                                    "dexcraft pretrain-data")
+    for method, env, run in (("hppretrain", "pretrain", pretrain), ("dp3pt", "pretrain-dp3", zero_goal)):
+        for name in _matrix(method):
+            (low,) = _commands(config[name], "dexcraft train low")
+            assert _option(low, "--init-from") == _option(run, "--out") and env in config[name]["depends"]
+            assert _option(low, "--transfer") == "full" and _commands(config[name], "dexcraft pretrain ") == [run]
     for name in _matrix("oracle"):
         hpscratch = config[name.replace("oracle", "hpscratch")]
         assert config[name]["depends"] == [name.replace("oracle", "hpscratch")]
