@@ -1,18 +1,35 @@
-"""Fixtures for the hp_pretrain tests: tiny G2D-Pretrain folders, a tiny LEAP demo set, one pretraining run."""
+"""Fixtures for the hp_pretrain tests: tiny G2D-Pretrain folders, a tiny LEAP demo set, one pretraining run, and a
+spy on the weights fine-tuning starts from (the dp3_pt tests use them too)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+import torch
 
 from learning.cli.main import main
+from learning.train import run as run_module
 from tests.learning.random_demos import record_random_demos
 from tests.pretrain.test_trajectories import write_scripted_dexonomy
 
 TASK = "pliers"
 PRETRAIN_STEPS = 20
 BATCH = 4
+
+
+def weights_at_first_step(monkeypatch: pytest.MonkeyPatch) -> dict[str, torch.Tensor]:
+    """A dict that the next ``train_level`` fills with the policy's weights as the trainer receives them, before
+    its first step (after any ``--init-from``)."""
+    seen: dict[str, torch.Tensor] = {}
+    real_train = run_module.train
+
+    def spy(model, *args, **kwargs):
+        seen.update({k: v.detach().clone() for k, v in model.state_dict().items()})
+        return real_train(model, *args, **kwargs)
+
+    monkeypatch.setattr(run_module, "train", spy)
+    return seen
 
 
 def generate(source: Path, out: Path, num: int, seed: int, *extra: str) -> Path:

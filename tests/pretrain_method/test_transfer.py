@@ -16,8 +16,7 @@ import torch
 
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint, save_checkpoint
 from learning.cli.main import main
-from learning.train import run as run_module
-from tests.pretrain_method.conftest import BATCH, PRETRAIN_STEPS, TASK
+from tests.pretrain_method.conftest import BATCH, PRETRAIN_STEPS, TASK, weights_at_first_step
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -31,14 +30,7 @@ def _finetune(demos: Path, out: Path, *extra: str, steps: int = 20) -> int:
 def test_finetuning_starts_from_the_pretrained_weights(transfer: str, pretrain_run: Path, leap_demos: Path,
                                                        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     pretrained = load_checkpoint(checkpoint_path(pretrain_run))["ema"]
-    seen: dict[str, torch.Tensor] = {}
-    real_train = run_module.train
-
-    def spy(model, *args, **kwargs):  # the weights as the trainer receives them, before its first step
-        seen.update({k: v.detach().clone() for k, v in model.state_dict().items()})
-        return real_train(model, *args, **kwargs)
-
-    monkeypatch.setattr(run_module, "train", spy)
+    seen = weights_at_first_step(monkeypatch)
     out = tmp_path / "low"
     assert _finetune(leap_demos, out, "--init-from", str(pretrain_run), "--transfer", transfer) == 0
     encoder = [k for k in pretrained if k.startswith("net.encoder.")]

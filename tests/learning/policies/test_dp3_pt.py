@@ -15,10 +15,9 @@ from learning.data.canonical import CanonicalDemoWindows
 from learning.data.windows import DemoWindows
 from learning.policies.dp3_pt.model import DP3PTConfig, DP3PTPolicy
 from learning.policies.hp_pretrain.low import CanonicalLow
-from learning.train import run as run_module
 from tests.learning.random_demos import record_random_demos
 from tests.pretrain.test_trajectories import write_scripted_dexonomy
-from tests.pretrain_method.conftest import TASK, generate
+from tests.pretrain_method.conftest import TASK, generate, weights_at_first_step
 
 STEPS, BATCH = 3, 2
 
@@ -81,14 +80,7 @@ def test_pretrain_finetune_and_evaluate_from_the_cli(zero_goal_pretrain: Path, l
     assert saved["policy_config"]["zero_goal"] is True and saved["policy_config"]["hand"] == "shadow"
     assert saved["method"] == "dp3_pt" and saved["policy_config"]["network"]["encoder"]["zero_goal"] is True
     pretrained = load_checkpoint(checkpoint_path(zero_goal_pretrain))["ema"]
-    seen: dict[str, torch.Tensor] = {}
-    real_train = run_module.train
-
-    def spy(model, *args, **kwargs):  # the weights as the trainer receives them, before its first step
-        seen.update({k: v.detach().clone() for k, v in model.state_dict().items()})
-        return real_train(model, *args, **kwargs)
-
-    monkeypatch.setattr(run_module, "train", spy)
+    seen = weights_at_first_step(monkeypatch)
     run = tmp_path / "dp3pt"
     assert _finetune(leap_demos, run / "low", "--init-from", str(zero_goal_pretrain), "--transfer", "full") == 0
     network = [k for k in pretrained if k.startswith("net.")]
