@@ -96,7 +96,7 @@ def run_scene(dataset: PretrainDataset, index: int, policy: HierarchicalPolicy, 
     finally:
         sim.disconnect()
     return {"trajectory": index, "grasp_type": info.get("grasp_type"), "steps": steps, "rise_m": round(rise, 4),
-            "fingers": fingers, "subgoals_reached": int(policy.oracle_index), "success": success}
+            "fingers": fingers, "subgoals_reached": int(policy.state.oracle_index), "success": success}
 
 
 def evaluate_pretrain(run: str | Path, data: str | Path, episodes: int, seed: int = 0,
