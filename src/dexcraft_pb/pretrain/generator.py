@@ -26,11 +26,11 @@ from dexcraft_pb.pretrain.folder import GenerationError
 from dexcraft_pb.pretrain.grasp_types import TYPE_WEIGHTS
 from dexcraft_pb.pretrain.objects import default_cache_dir
 from dexcraft_pb.pretrain.storage import PretrainStore
-from dexcraft_pb.pretrain.tasks import AttemptResult, JobSpec
+from dexcraft_pb.pretrain.tasks import SYNTH_SOURCES, AttemptResult, JobSpec
 from dexcraft_pb.pretrain.trajectory_config import TrajectoryConfig
 from dexcraft_pb.pretrain.workers import TaskIter, local_results, ray_results
 
-SOURCES = ("synth", "dexonomy")
+SOURCES = ("synth", "dexonomy", "graspxl-style")
 DEFAULT_SHARD_SIZE = 256
 # Attempts per synthesized object: one 48-candidate batch often yields 30+ accepted grasps, so 32 wastes few;
 # ~20 accepted trajectories per object is near Dexonomy's grasps-per-object ratio. Measured over a full type
@@ -43,7 +43,9 @@ class GenerateConfig:
     """A generation job.
 
     Attributes:
-        source: ``"synth"`` (the built-in synthesizer on procedural objects) or ``"dexonomy"``.
+        source: ``"synth"`` (the built-in synthesizer on procedural objects), ``"dexonomy"``, or
+            ``"graspxl-style"`` (the synthesizer restricted to power grasps with widely sampled approach
+            directions, :mod:`~dexcraft_pb.pretrain.graspxl_style`; not GraspXL data).
         source_path: the Dexonomy folder (``dexonomy`` only).
         num: accepted trajectories wanted in the folder.
         out: the dataset folder (reopened folders resume).
@@ -81,7 +83,7 @@ class GenerateConfig:
 
     @property
     def group_size(self) -> int:
-        return self.synth_group if self.source == "synth" else 1
+        return self.synth_group if self.source in SYNTH_SOURCES else 1
 
 
 def _validate(config: GenerateConfig) -> tuple[str | None, tuple[str, ...]]:
@@ -98,9 +100,10 @@ def _validate(config: GenerateConfig) -> tuple[str | None, tuple[str, ...]]:
         raise GenerationError("--type-weights applies to --source synth (Dexonomy files carry their own types)")
     if config.shard_size < 1 or config.synth_group < 1:
         raise GenerationError("shard size and synthesizer group must be at least 1")
-    if config.source == "synth":
+    if config.source in SYNTH_SOURCES:
         if config.source_path is not None:
-            raise GenerationError("--source synth takes no path (it synthesizes grasps of procedural objects)")
+            raise GenerationError(f"--source {config.source} takes no path (it synthesizes grasps of procedural "
+                                  "objects)")
         try:
             import dexcraft_pb.pretrain.synth  # noqa: F401
         except ImportError as err:

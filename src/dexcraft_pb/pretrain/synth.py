@@ -73,6 +73,9 @@ class SynthConfig:
         pregrasp_max_extra: the most a row may back off beyond its share of ``pregrasp_backoff``, m.
         pregrasp_margin: how far (rad, largest joint per finger) the fallback opening reverses the closing.
         max_rounds: batches :func:`synthesize_grasps` tries before returning what it has.
+        approach_cone: the initial approach direction is drawn uniformly from the spherical cap of this
+            half-angle (rad) about the inward surface normal at the candidate's surface point; 0 (the default)
+            approaches along the normal itself and draws nothing extra from the generator.
     """
 
     batch_size: int = 48
@@ -94,6 +97,7 @@ class SynthConfig:
     pregrasp_max_extra: float = 0.08
     pregrasp_margin: float = 0.5
     max_rounds: int = 4
+    approach_cone: float = 0.0
 
 
 # ------------------------------------------------------------------------------------------- the batch
@@ -142,6 +146,20 @@ def _as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
 
 
+def cap_directions(axes: np.ndarray, half_angle: float, rng: np.random.Generator) -> np.ndarray:
+    """(B, 3) unit vectors drawn uniformly (by solid angle) from the caps of ``half_angle`` rad about ``axes``."""
+    axes = np.asarray(axes, dtype=np.float64)
+    cos_t = 1.0 - rng.uniform(0.0, 1.0, len(axes)) * (1.0 - math.cos(half_angle))
+    azimuth = rng.uniform(-math.pi, math.pi, len(axes))
+    sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
+    local = np.stack([sin_t * np.cos(azimuth), sin_t * np.sin(azimuth), cos_t], axis=1)
+    out = []
+    for axis, v in zip(axes, local, strict=True):
+        to_axis, _ = Rotation.align_vectors([axis], [[0.0, 0.0, 1.0]])
+        out.append(to_axis.apply(v))
+    return np.asarray(out)
+
+
 def _initial_poses(hand: ShadowHandModel, sdf: TorchSDF, problem: EnergyProblem, template: GraspTemplate,
                    obj: ProceduralObject, batch: int, rng: np.random.Generator,
                    config: SynthConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -149,19 +167,22 @@ def _initial_poses(hand: ShadowHandModel, sdf: TorchSDF, problem: EnergyProblem,
     dtype = hand.dtype
     points, normals = obj.sample_surface(batch, rng)
     roll = rng.uniform(-math.pi, math.pi, batch)
-    approach = np.asarray(template.approach)
-    rots = []
-    for n, phi in zip(normals, roll, strict=True):
-        align, _ = Rotation.align_vectors([-n], [approach])
-        rots.append((align * Rotation.from_rotvec(approach * phi)).as_matrix())
-    rot = torch.tensor(np.array(rots), dtype=dtype)
     open_q, closed_q = hand.reduce(np.asarray(template.open_joints)), problem.prior
     q0 = closed_q + config.init_open * (open_q - closed_q)
     q0 = q0 + torch.as_tensor(rng.normal(0.0, config.joint_noise, (batch, len(REDUCED_JOINTS))), dtype=dtype)
     q0 = torch.maximum(torch.minimum(q0, hand.upper), hand.lower)
+    # Drawn after everything the normal approach draws, so approach_cone = 0 keeps its random stream.
+    inward = -np.asarray(normals) if config.approach_cone <= 0 else cap_directions(
+        -np.asarray(normals), config.approach_cone, rng)
+    approach = np.asarray(template.approach)
+    rots = []
+    for d, phi in zip(inward, roll, strict=True):
+        align, _ = Rotation.align_vectors([d], [approach])
+        rots.append((align * Rotation.from_rotvec(approach * phi)).as_matrix())
+    rot = torch.tensor(np.array(rots), dtype=dtype)
 
-    # The anchor: the centroid of the contact links' spheres, placed on the normal line through the surface
-    # point; then the hand slides out along the normal until it is clear of the object.
+    # The anchor: the centroid of the contact links' spheres, placed on the approach line through the surface
+    # point; then the hand slides back against the approach (the normal, by default) until it is clear.
     zero_pos = torch.zeros(batch, 3, dtype=dtype)
     eye = torch.eye(3, dtype=dtype).expand(batch, 3, 3)
     link_rot, link_pos = hand.link_frames(zero_pos, eye, hand.full(q0))
@@ -169,7 +190,7 @@ def _initial_poses(hand: ShadowHandModel, sdf: TorchSDF, problem: EnergyProblem,
     contact = torch.unique(problem.contact_spheres[problem.contact_mask])
     anchor = local[:, contact].mean(1)  # (B, 3), root frame
     s = torch.as_tensor(points, dtype=dtype)
-    n = torch.as_tensor(normals, dtype=dtype)
+    n = torch.as_tensor(normals if config.approach_cone <= 0 else -inward, dtype=dtype)
     rotated = torch.einsum("bij,bsj->bsi", rot, local)  # spheres relative to the root, rotated
     base = s - torch.einsum("bij,bj->bi", rot, anchor)  # root position with the anchor on the surface point
     steps = torch.arange(0.0, obj.scale + 0.15, 0.0025, dtype=dtype)  # (H,)

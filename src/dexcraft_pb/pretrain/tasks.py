@@ -29,6 +29,7 @@ from dexcraft_pb.pretrain.trajectory_config import TrajectoryConfig
 
 SYNTH_OBJECT_TRIES = 3  # objects a synthesizer task tries before its attempts count as synthesis failures
 SYNTH_SCALES = DEFAULT_SCALES[1:-1]  # 4-10 cm
+SYNTH_SOURCES = ("synth", "graspxl-style")  # the sources whose grasps the built-in synthesizer makes
 
 
 @dataclass(frozen=True)
@@ -87,20 +88,24 @@ def task_type(seed: int, task: int, weights: str) -> str:
 
 
 def _synth_task(job: JobSpec, context: AttemptContext, task: int, first: int) -> list[AttemptResult]:
+    from dexcraft_pb.pretrain import graspxl_style
     from dexcraft_pb.pretrain.synth import SynthConfig, synthesize_grasps
 
     # Both cycle with the task: 8 kinds and 31 types are coprime, so every pairing comes up once in 248 tasks
-    # and every type once in 31 (with paper weights the type is drawn instead).
-    type_name = task_type(job.seed, task, job.type_weights)
+    # and every type once in 31 (with paper weights the type is drawn instead). The graspxl-style source cycles
+    # its power types and widens the approach directions instead (dexcraft_pb.pretrain.graspxl_style).
+    if job.source == graspxl_style.SOURCE:
+        type_name, synth_config = graspxl_style.task_type(task), graspxl_style.synth_config()
+    else:
+        type_name, synth_config = task_type(job.seed, task, job.type_weights), SynthConfig(max_rounds=1)
     rng = np.random.default_rng(_group_seed(job.seed, task))
     attempts = range(max(first, task * job.group_size), (task + 1) * job.group_size)
-    source = f"synth:{task}"
+    source = f"{job.source}:{task}"
     # One batch of candidates per object, all its accepted grasps kept, and of those only the ones that can rest
     # on a pedestal (PlacementProbe): synthesis is most of a trajectory's cost, and a grasp that wraps the
     # underside of its object would end as a support collision after it. A type that does not fit an object
     # (a tip pinch of a 10 cm box) gives no grasp: the next kinds are tried. The extreme scales rarely fit a
     # hand and are left out.
-    synth_config = SynthConfig(max_rounds=1)
     pool: list[tuple[GraspRecord, GraspObject, str]] = []
     synthesized = 0
     probe = PlacementProbe(job.trajectory, context)
@@ -173,7 +178,8 @@ def _attempt(job: JobSpec, context: AttemptContext, attempt: int, record: GraspR
 def run_task(job: JobSpec, context: AttemptContext, task: int, first: int) -> list[AttemptResult]:
     """Attempts of work unit ``task`` from attempt ``first`` on (earlier ones of the unit are already written)."""
     started = time.process_time()
-    results = _synth_task(job, context, task, first) if job.source == "synth" else _dexonomy_task(job, context, task)
+    synthesized = job.source in SYNTH_SOURCES
+    results = _synth_task(job, context, task, first) if synthesized else _dexonomy_task(job, context, task)
     share = (time.process_time() - started) / max(len(results), 1)
     for result in results:
         result.cpu_s = share  # synthesis included: the cost of a trajectory is all the work behind it

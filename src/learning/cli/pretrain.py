@@ -1,8 +1,10 @@
 """``dexcraft pretrain-data``: generate G2D-Pretrain trajectories and report on a folder of them.
 
-``generate --source synth|dexonomy PATH --num N --workers K --out DIR [--seed S] [--ray ADDRESS]
+``generate --source synth|graspxl-style|dexonomy PATH --num N --workers K --out DIR [--seed S] [--ray ADDRESS]
 [--approach-only]`` fills DIR with N accepted trajectories (a rerun resumes); ``stats DIR [--json]`` (alias
-``inspect``) prints the grasp-type table, acceptance, sizes and workspace bounds and writes the figures.
+``inspect``) prints the grasp-type table, acceptance, sizes and workspace bounds and writes the figures;
+``convert-graspxl SRC --objects DIR --out DIR`` turns GraspXL's released Allegro trajectory files into a folder of
+the same format (``dexcraft_pb.pretrain.graspxl``).
 """
 
 from __future__ import annotations
@@ -29,7 +31,9 @@ def add_pretrain_data_parser(sub: Any, positive: Callable[[str], int],
                               description="Plan, simulate and filter grasp trajectories on the floating Shadow "
                                           "hand; stores exactly --num accepted ones in --out.")
     gen.add_argument("--source", nargs="+", required=True, metavar="SOURCE",
-                     help="'synth' (built-in synthesizer) or 'dexonomy PATH' (a Dexonomy grasp folder)")
+                     help="'synth' (built-in synthesizer, the 31 taxonomy types), 'graspxl-style' (the same "
+                          "synthesizer on 3 power grasp types with approach directions sampled in a 60-degree cone: "
+                          "GraspXL's kind of diversity, not GraspXL data) or 'dexonomy PATH' (a Dexonomy grasp folder)")
     gen.add_argument("--num", type=positive, required=True, help="accepted trajectories wanted")
     gen.add_argument("--workers", type=positive, default=1, help="worker processes (default: %(default)s)")
     gen.add_argument("--out", required=True, help="dataset folder (a rerun with the same settings resumes it)")
@@ -47,6 +51,21 @@ def add_pretrain_data_parser(sub: Any, positive: Callable[[str], int],
     gen.add_argument("--max-attempts", type=positive, help="give up after this many attempts (default 20 x num + 100)")
     json_flag(gen)
     gen.set_defaults(func=cmd_pretrain_generate)
+    conv = commands.add_parser("convert-graspxl", help="GraspXL Allegro trajectory files -> a G2D-Pretrain folder",
+                               description="Replay GraspXL's released Allegro trajectories (.npy) kinematically in "
+                                           "the canonical Shadow space (every 5th 100 Hz frame, i.e. 20 Hz) and "
+                                           "store them in the G2D-Pretrain format, so `dexcraft pretrain --data` "
+                                           "reads them. Files are read with a numpy-only unpickler; a file "
+                                           "outside the documented format stops the run before anything is "
+                                           "written. A rerun resumes.")
+    conv.add_argument("src", help="a GraspXL .npy file or a folder of them (e.g. allegro_dataset_1/large)")
+    conv.add_argument("--objects", required=True,
+                      help="GraspXL's object folder (object_dataset), searched for <objaverse_id>.obj")
+    conv.add_argument("--out", required=True, help="dataset folder (a rerun with the same input resumes it)")
+    conv.add_argument("--num", type=positive, help="convert only the first N files, sorted by path (default: all)")
+    conv.add_argument("--shard-size", type=positive, default=256, help="trajectories per shard (default: %(default)s)")
+    json_flag(conv)
+    conv.set_defaults(func=cmd_pretrain_convert_graspxl)
     for name in ("stats", "inspect"):
         stats = commands.add_parser(name, help="grasp-type counts, acceptance, sizes, workspace, figures"
                                     + (" (alias of stats)" if name == "inspect" else ""))
@@ -68,8 +87,8 @@ def _source(values: list[str]) -> tuple[str, str | None]:
         raise DexcraftError(f"unknown grasp source {kind!r}; sources: {', '.join(SOURCES)}")
     if kind == "dexonomy" and len(rest) != 1:
         raise DexcraftError("--source dexonomy needs exactly one path: --source dexonomy PATH")
-    if kind == "synth" and rest:
-        raise DexcraftError("--source synth takes no path")
+    if kind != "dexonomy" and rest:
+        raise DexcraftError(f"--source {kind} takes no path")
     return kind, rest[0] if rest else None
 
 
@@ -95,6 +114,20 @@ def cmd_pretrain_generate(args: argparse.Namespace) -> int:
           + (f", {rate:.0f} per core-hour" if rate else ""))
     if "stopped" in summary:
         print(f"stopped early: {summary['stopped']}")
+    return 0
+
+
+def cmd_pretrain_convert_graspxl(args: argparse.Namespace) -> int:
+    from dexcraft_pb.pretrain.graspxl import convert_graspxl
+
+    check_output_dir(args.out)
+    summary = convert_graspxl(args.src, args.objects, args.out, num=args.num, shard_size=args.shard_size,
+                              progress=not args.json)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"{summary['num_trajectories']} GraspXL trajectories in {summary['out']} "
+          f"({summary['converted']} converted now, {summary['clipped_steps']} steps with clipped actions)")
     return 0
 
 
