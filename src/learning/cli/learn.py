@@ -38,14 +38,16 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def _init_from(args: argparse.Namespace) -> dict[str, str] | None:
     """``--init-from RUN [--transfer T] [--normalizer N]`` as the keyword arguments of ``initialise_from``."""
-    from learning.init_options import DEFAULT_NORMALIZER, DEFAULT_TRANSFER
+    from learning.init_options import DEFAULT_NORMALIZER
 
     if args.init_from is None:
         if args.transfer or args.normalizer:
             raise DexcraftError("--transfer and --normalizer apply only with --init-from RUN")
         return None
-    return {"run": args.init_from, "transfer": args.transfer or DEFAULT_TRANSFER,
-            "normalizer": args.normalizer or DEFAULT_NORMALIZER}
+    init = {"run": args.init_from, "normalizer": args.normalizer or DEFAULT_NORMALIZER}
+    if args.transfer:  # else the level's own default (hp_graspxl's is encoder)
+        init["transfer"] = args.transfer
+    return init
 
 
 def cmd_eval(args: argparse.Namespace) -> int:

@@ -45,7 +45,7 @@ def _add_init_flags(train: argparse.ArgumentParser) -> None:
                                                           "(dexcraft pretrain --out)")
     train.add_argument("--transfer", choices=TRANSFERS,
                        help="with --init-from: full loads encoder and diffusion decoder, encoder only the "
-                            "observation encoder (the decoder re-initialised); default full")
+                            "observation encoder (the decoder re-initialised); default full (hp_graspxl: encoder)")
     train.add_argument("--normalizer", choices=NORMALIZERS,
                        help="with --init-from: action/state normalisers refitted on the task demos or kept from "
                             "pretraining; default task")

@@ -19,6 +19,7 @@ from dexcraft_pb.errors import UnknownNameError
 METHOD_PACKAGES: dict[str, str] = {
     "hp_scratch": "learning.policies.hp_scratch",
     "hp_pretrain": "learning.policies.hp_pretrain",
+    "hp_graspxl": "learning.policies.hp_graspxl",
     "oracle": "learning.policies.oracle",
     "dp3": "learning.policies.dp3",
     "hp_cond5": "learning.policies.hp_cond5",
