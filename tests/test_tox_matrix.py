@@ -27,7 +27,8 @@ pytest.importorskip("tox")
 
 ROOT = Path(__file__).resolve().parents[1]
 TOX_INI = ROOT / "tox.ini"
-METHODS = ("hpscratch", "hppretrain", "dp3", "oracle")  # the factor names of the matrix's methods
+METHODS = ("hpscratch", "hppretrain", "dp3", "oracle", "hpgraspxl")  # the factor names of the matrix's methods
+PRETRAIN_ENVS = ("pretrain", "pretrain-graspxl")  # the shared pretraining envs
 BUDGETS = {"d20": 20, "d50": 50, "d100": 100}
 PROTOCOL_VARS = ("EPISODES", "EVAL_SEED", "TRAIN_SEED", "STEPS_LOW", "STEPS_HIGH")
 TUNING_SEEDS = range(100_000, 100_100)
@@ -82,7 +83,7 @@ def test_tox_lists_exactly_the_matrix_and_the_named_envs():
     per_task = {f"{kind}-{task}" for kind in ("expert", "sources", "mimicgen") for task in TASK_NAMES}
     methods = set().union(*map(_matrix, METHODS))
     smoke = {f"smoke-{method}" for method in METHODS}
-    assert set(listed) == {"py311", "lint", "pretrain"} | per_task | methods | smoke
+    assert set(listed) == {"py311", "lint", *PRETRAIN_ENVS} | per_task | methods | smoke
     # factor names are the CLI's method names without underscores
     assert set(METHODS) <= {name.replace("_", "") for name in method_names()}
 
@@ -90,7 +91,7 @@ def test_tox_lists_exactly_the_matrix_and_the_named_envs():
 def test_labels_select_the_table_and_the_smoke_runs(config):
     labelled = {label: {name for name, env in config.items() if label in env["labels"]} for label in
                 ("table1", "smoke")}
-    prerequisites = {"pretrain"} | {f"{kind}-{task}" for kind in ("sources", "mimicgen") for task in TASK_NAMES}
+    prerequisites = set(PRETRAIN_ENVS) | {f"{kind}-{task}" for kind in ("sources", "mimicgen") for task in TASK_NAMES}
     assert labelled["table1"] == set().union(*map(_matrix, METHODS)) | prerequisites
     assert labelled["smoke"] == {f"smoke-{method}" for method in METHODS}
 
@@ -155,7 +156,7 @@ def test_the_protocol_comes_from_the_environment(env, episodes, eval_seed, train
 
 
 def test_spray_bottle_trains_its_hp_low_levels_on_perturbed_subgoals(config):
-    for method in ("hpscratch", "hppretrain", "oracle", "dp3"):
+    for method in ("hpscratch", "hppretrain", "oracle", "dp3", "hpgraspxl"):
         for name in _matrix(method):
             (low,) = _commands(config[name], "dexcraft train low")
             noisy = _option(low, "--goal-noise") == "0.03" and _option(low, "--goal-rotation-noise") == "10"
@@ -181,6 +182,25 @@ def test_methods_share_the_runs_they_build_on(config):
         assert _option(demos, "--out") == _option(evaluation, "--oracle")
         assert (_option(demos, "--seed"), _option(demos, "--num")) == (_option(evaluation, "--seed"),
                                                                        _option(evaluation, "--episodes"))
+
+
+def test_hpgraspxl_pretrains_on_as_many_graspxl_style_trajectories_and_transfers_the_encoder(config):
+    """GraspXL-PT: its own shared pretraining env on the graspxl-style source, as many trajectories as the G2D
+    set, and every fine-tuning with --transfer encoder from that run (appendix C.3)."""
+    (g2d,) = _commands(config["pretrain"], "dexcraft pretrain-data generate")
+    (style,) = _commands(config["pretrain-graspxl"], "dexcraft pretrain-data generate")
+    assert _option(style, "--source") == "graspxl-style" and _option(g2d, "--source") == "synth"
+    assert _option(style, "--num") == _option(g2d, "--num") and _option(style, "--out") != _option(g2d, "--out")
+    (pretrain,) = _commands(config["pretrain-graspxl"], "dexcraft pretrain --data")
+    assert _option(pretrain, "--data") == _option(style, "--out")
+    assert _option(pretrain, "--out") != _option(_commands(config["pretrain"], "dexcraft pretrain --data")[0], "--out")
+    for name in _matrix("hpgraspxl"):
+        (low,) = _commands(config[name], "dexcraft train low")
+        assert _option(low, "--method") == "hp_graspxl" and _option(low, "--transfer") == "encoder"
+        assert _option(low, "--init-from") == _option(pretrain, "--out")
+        assert "pretrain-graspxl" in config[name]["depends"]
+        (evaluation,) = _commands(config[name], "dexcraft eval")
+        assert _option(evaluation, "--method") == "hp_graspxl"
 
 
 def test_smoke_runs_are_tiny_and_stay_out_of_experiments(config):
