@@ -27,8 +27,9 @@ pytest.importorskip("tox")
 
 ROOT = Path(__file__).resolve().parents[1]
 TOX_INI = ROOT / "tox.ini"
-METHODS = ("hpscratch", "hppretrain", "dp3", "dp3pt", "oracle")  # the factor names of the matrix's methods
-PRETRAIN_ENVS = {"pretrain", "pretrain-dp3"}  # the goal-conditioned pretraining (hppretrain) and the goal-zeroed one
+METHODS = ("hpscratch", "hppretrain", "dp3", "dp3pt", "oracle", "hpgraspxl")  # the matrix's method factor names
+# the goal-conditioned pretraining (hppretrain), the goal-zeroed one (dp3pt), the graspxl-style one (hpgraspxl)
+PRETRAIN_ENVS = {"pretrain", "pretrain-dp3", "pretrain-graspxl"}
 BUDGETS = {"d20": 20, "d50": 50, "d100": 100}
 PROTOCOL_VARS = ("EPISODES", "EVAL_SEED", "TRAIN_SEED", "STEPS_LOW", "STEPS_HIGH")
 TUNING_SEEDS = range(100_000, 100_100)
@@ -156,7 +157,7 @@ def test_the_protocol_comes_from_the_environment(env, episodes, eval_seed, train
 
 
 def test_spray_bottle_trains_its_hp_low_levels_on_perturbed_subgoals(config):
-    for method in ("hpscratch", "hppretrain", "oracle", "dp3", "dp3pt"):
+    for method in ("hpscratch", "hppretrain", "oracle", "dp3", "dp3pt", "hpgraspxl"):
         for name in _matrix(method):
             (low,) = _commands(config[name], "dexcraft train low")
             noisy = _option(low, "--goal-noise") == "0.03" and _option(low, "--goal-rotation-noise") == "10"
@@ -190,6 +191,25 @@ def test_methods_share_the_runs_they_build_on(config):
         assert _option(demos, "--out") == _option(evaluation, "--oracle")
         assert (_option(demos, "--seed"), _option(demos, "--num")) == (_option(evaluation, "--seed"),
                                                                        _option(evaluation, "--episodes"))
+
+
+def test_hpgraspxl_pretrains_on_as_many_graspxl_style_trajectories_and_transfers_the_encoder(config):
+    """GraspXL-PT: its own shared pretraining env on the graspxl-style source, as many trajectories as the G2D
+    set, and every fine-tuning with --transfer encoder from that run (appendix C.3)."""
+    (g2d,) = _commands(config["pretrain"], "dexcraft pretrain-data generate")
+    (style,) = _commands(config["pretrain-graspxl"], "dexcraft pretrain-data generate")
+    assert _option(style, "--source") == "graspxl-style" and _option(g2d, "--source") == "synth"
+    assert _option(style, "--num") == _option(g2d, "--num") and _option(style, "--out") != _option(g2d, "--out")
+    (pretrain,) = _commands(config["pretrain-graspxl"], "dexcraft pretrain --data")
+    assert _option(pretrain, "--data") == _option(style, "--out")
+    assert _option(pretrain, "--out") != _option(_commands(config["pretrain"], "dexcraft pretrain --data")[0], "--out")
+    for name in _matrix("hpgraspxl"):
+        (low,) = _commands(config[name], "dexcraft train low")
+        assert _option(low, "--method") == "hp_graspxl" and _option(low, "--transfer") == "encoder"
+        assert _option(low, "--init-from") == _option(pretrain, "--out")
+        assert "pretrain-graspxl" in config[name]["depends"]
+        (evaluation,) = _commands(config[name], "dexcraft eval")
+        assert _option(evaluation, "--method") == "hp_graspxl"
 
 
 def test_smoke_runs_are_tiny_and_stay_out_of_experiments(config):
