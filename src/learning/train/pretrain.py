@@ -18,6 +18,7 @@ import torch
 from dexcraft_pb.pretrain.folder import TASK_NAME
 from learning.data.canonical import PretrainWindows
 from learning.policies.hp_pretrain.low import CanonicalDiffusionConfig, CanonicalDiffusionPolicy
+from learning.train.distributed import check_batch_split, launched_ranks
 from learning.train.run import level_config, refuse_another_policy_config
 from learning.train.trainer import seed_everything, train
 
@@ -36,6 +37,7 @@ def pretrain_low(data: Sequence[str | Path], out: str | Path, preset: str = "lap
     refuse_another_policy_config(out, config)
     assert config.training is not None and config.network is not None
     training = config.training.for_run(steps, batch_size, seed)
+    check_batch_split(training.batch_size, launched_ranks())  # under torchrun: before the data is opened
     net = config.network
     sampler = PretrainWindows(data, n_obs=net.n_obs_steps, horizon=net.horizon, batch_size=training.batch_size)
     try:

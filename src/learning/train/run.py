@@ -18,6 +18,7 @@ from dexcraft_pb.errors import DexcraftError
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint
 from learning.data.demos import open_demos
 from learning.policies.registry import DEFAULT_METHOD, get_method
+from learning.train.distributed import check_batch_split, launched_ranks
 from learning.train.trainer import seed_everything, train
 
 
@@ -62,6 +63,7 @@ def train_level(task: str, demos: str | Path, out: str | Path, level: str, metho
     config = level_config(policy_class, preset, overrides)
     refuse_another_policy_config(out, config)
     training = config.training.for_run(steps, batch_size, seed)
+    check_batch_split(training.batch_size, launched_ranks())  # under torchrun: before the data is loaded
     sampler = policy_class.make_sampler(dataset, config, training.batch_size)
     policy = policy_class(config)
     policy.prepare(sampler)

@@ -10,10 +10,20 @@ same batches an uninterrupted run would have drawn — the final weights are ide
 augmentation's random numbers still come, from torch's CPU generator (``learning.device``), so the checkpoint's
 CPU RNG state is all a resume needs. Weights are saved as they are and loaded onto the CPU
 (``learning.checkpoints``), so a run trained on a GPU resumes or acts on any device.
+
+Launched by ``torchrun`` (``WORLD_SIZE`` > 1) the loop trains data-parallel (``learning.train.distributed``):
+``torch.distributed`` with gloo on the CPU or nccl on CUDA (rank r on ``cuda:LOCAL_RANK``), the model's loss
+wrapped in ``DistributedDataParallel``, and ``config.batch_size`` still the global batch: each rank trains on
+its ``batch_size // world_size`` rows of the batch every rank draws, and the loss's random numbers are drawn at
+the global size and sliced the same way, so the ranks together compute the one-process step (same batches,
+same noise, the same averaged gradient of the mean losses) and keep identical weights, EMA and RNG state. Only
+rank 0 writes the run folder (run.json, loss.csv with the global batch's loss, checkpoints, the plot) and shows
+the progress bar; every rank resumes from the same checkpoint, so a run may resume with another process count.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -34,6 +44,17 @@ from dexcraft_pb.io import write_atomic, writing_folder
 from learning.checkpoints import checkpoint_meta, checkpoint_path, load_checkpoint, save_checkpoint
 from learning.device import autocast, backward_step, check_amp, grad_scaler, to_device
 from learning.optim import TrainConfig, cosine_with_warmup, make_ema, make_optimizer, update_ema
+from learning.train.distributed import (
+    GlobalBatchDraws,
+    Ranks,
+    barrier,
+    check_batch_split,
+    data_parallel,
+    launched_ranks,
+    mean_over_ranks,
+    process_group,
+    rank_share,
+)
 
 
 def seed_everything(seed: int) -> None:
@@ -54,15 +75,23 @@ def train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig
     model after ``seed_everything(config.seed)``: its initial weights come from the generator at that time.
     The run folder is locked while it trains (``dexcraft_pb.io.FolderLock``): a second training into the same
     folder waits for this one, then resumes from its last checkpoint.
+
+    Under ``torchrun`` (``WORLD_SIZE`` > 1) every rank calls this with the same arguments and the run trains
+    data-parallel (module docstring); ``config.batch_size`` must split evenly over the ranks.
     """
-    with writing_folder(run_dir):
-        return _train(model, sample_batch, config, Path(run_dir), run_meta, progress, stop_after,
-                      torch.device(device), amp)
+    ranks = launched_ranks()
+    check_batch_split(config.batch_size, ranks)
+    # rank 0 holds the folder's lock; the others read the checkpoint only once it does (the barrier)
+    with (process_group(ranks, torch.device(device)) as rank_device,
+          writing_folder(run_dir) if ranks.main else contextlib.nullcontext()):
+        barrier(ranks)
+        return _train(model, sample_batch, config, Path(run_dir), run_meta, progress, stop_after, rank_device,
+                      amp, ranks)
 
 
 def _train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfig, run_dir: Path,
            run_meta: dict[str, Any] | None, progress: bool, stop_after: int | None, device: torch.device,
-           amp: str) -> dict[str, Any]:
+           amp: str, ranks: Ranks) -> dict[str, Any]:
     check_amp(amp, device)
     ckpt_path = checkpoint_path(run_dir)
     model.to(device)  # before the optimizer and the EMA copy, so their state lives there too
@@ -88,46 +117,52 @@ def _train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfi
         torch.set_rng_state(state["torch_rng"])
     else:
         seed_everything(config.seed)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        write_atomic(run_dir / "run.json", json.dumps(meta, indent=2) + "\n")
+        if ranks.main:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            write_atomic(run_dir / "run.json", json.dumps(meta, indent=2) + "\n")
     log_path = run_dir / "loss.csv"
-    if step == 0:
+    if ranks.main and step == 0:
         log_path.unlink(missing_ok=True)  # a run killed before its first checkpoint starts over, log included
-    else:
+    elif ranks.main:
         _truncate_log(log_path, step)
+    share = config.batch_size // ranks.world
+    loss_of = data_parallel(model) if ranks.distributed else model.compute_loss
     bar = None
-    if progress:
+    if progress and ranks.main:
         from tqdm import tqdm
 
         bar = tqdm(total=config.steps, initial=step, desc=meta.get("name", "train"), unit="step")
     start, start_step = time.perf_counter(), step
     last_loss = math.nan
     model.train()
-    with log_path.open("a", newline="") as log_file:
-        writer = csv.writer(log_file)
-        if log_path.stat().st_size == 0:  # a fresh log, or one a kill left before its header reached the disk
+    with log_path.open("a", newline="") if ranks.main else contextlib.nullcontext() as log_file:
+        writer = csv.writer(log_file) if log_file is not None else None
+        if writer is not None and log_path.stat().st_size == 0:  # fresh, or a kill left it before its header
             writer.writerow(["step", "loss", "lr"])
             log_file.flush()
         while step < config.steps and (stop_after is None or step - start_step < stop_after):
-            batch = to_device(sample_batch(), device)
-            with autocast(device, amp):
-                loss = model.compute_loss(batch)
-            if not torch.isfinite(loss):
-                raise DexcraftError(f"loss became {loss.item()} at step {step}: check the data and the learning rate")
+            batch = to_device(rank_share(sample_batch(), ranks, share), device)
+            with autocast(device, amp), (GlobalBatchDraws(ranks, share) if ranks.distributed
+                                           else contextlib.nullcontext()):
+                loss = loss_of(batch)
+            global_loss = mean_over_ranks(loss, ranks)  # every rank sees it, so all stop together on a NaN
+            if not torch.isfinite(global_loss):
+                raise DexcraftError(f"loss became {global_loss.item()} at step {step}: check the data and the "
+                                    "learning rate")
             optimizer.zero_grad(set_to_none=True)
             backward_step(loss, model, optimizer, scaler, config.grad_clip)
             scheduler.step()
             step += 1
             if ema is not None:
                 update_ema(ema, model)
-            last_loss = float(loss.detach())
-            if step % config.log_every == 0 or step == config.steps:
+            last_loss = float(global_loss)
+            if writer is not None and (step % config.log_every == 0 or step == config.steps):
                 writer.writerow([step, f"{last_loss:.6g}", f"{scheduler.get_last_lr()[0]:.3g}"])
                 log_file.flush()
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{last_loss:.4f}")
-            if step % config.checkpoint_every == 0 or step == config.steps:
+            if ranks.main and (step % config.checkpoint_every == 0 or step == config.steps):
                 save_checkpoint(ckpt_path, {
                     "model": model.state_dict(), "ema": ema.module.state_dict() if ema is not None else {},
                     "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "step": step,
@@ -138,7 +173,7 @@ def _train(model: nn.Module, sample_batch: Callable[[], Any], config: TrainConfi
         bar.close()
     elapsed = time.perf_counter() - start
     done = step >= config.steps
-    if done:
+    if done and ranks.main:
         plot_loss(log_path, run_dir / "loss.png")
     return {"step": step, "done": done, "final_loss": last_loss, "wall_time_s": round(elapsed, 2),
             "steps_per_s": round((step - start_step) / elapsed, 3) if elapsed > 0 else 0.0}
