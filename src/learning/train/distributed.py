@@ -14,10 +14,12 @@ Every rank trains exactly what one process would at the same global batch, step 
   (with any number of ranks, one included);
 * the losses are means over equally sized shares, so DDP's gradient average is the one-process gradient.
 
-What this costs: each rank draws and gathers the whole global batch (measured on the laptop low level at batch
-64, ~3% of a 2-rank step; a G2D set that re-renders its point clouds renders them on every rank). What stays
+What this costs (laptop low level, batch 64 over 2 ranks, 1 thread each, a 0.41-0.49 s step): each rank draws
+and gathers the whole batch, 28 ms instead of 12 ms for its own half, and the loss's draws at the global size
+add ~15 ms; a G2D set that re-renders its point clouds renders the whole batch on every rank. What stays
 per-rank: BatchNorm statistics (the high level's PointNet++) are each rank's share's, as in any DDP run without
-``SyncBatchNorm`` (torch's is GPU-only), so that level follows the one-process run closely but not exactly.
+``SyncBatchNorm`` (torch's is GPU-only), so that level's run is a different run from one process's (10 steps
+at batch 8 on the tiny test set: final loss -235.8 against -221.7).
 """
 
 from __future__ import annotations
