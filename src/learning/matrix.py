@@ -200,7 +200,7 @@ def run_local(cells: Sequence[Cell], cwd: str | os.PathLike[str], progress: bool
 def run_ray(cells: Sequence[Cell], cwd: str | os.PathLike[str], address: str, progress: bool = False,
             cpus: float = 1) -> dict[str, Any]:
     """The cells as Ray tasks (``cpus`` each), each started once its dependencies' files are back in ``cwd``."""
-    from learning.eval.ray_eval import ray_module
+    from dexcraft_pb.cluster import ray_module
 
     ray = ray_module(address)
     base = Path(cwd).resolve()

@@ -12,9 +12,9 @@ from contextlib import contextmanager
 from functools import partial
 from typing import Any
 
+from dexcraft_pb.cluster import ray_module
 from dexcraft_pb.ordered_workers import ordered, ordered_local
 from dexcraft_pb.pretrain.attempt import AttemptContext
-from dexcraft_pb.pretrain.folder import GenerationError
 from dexcraft_pb.pretrain.tasks import AttemptResult, JobSpec, run_task
 
 TaskIter = Iterator[tuple[int, int]]
@@ -33,13 +33,7 @@ def local_results(job: JobSpec, tasks: TaskIter, workers: int) -> Iterator[list[
 
 def ray_results(job: JobSpec, tasks: TaskIter, workers: int, address: str) -> Iterator[list[AttemptResult]]:
     """The same ordered stream from Ray actors (one context per actor)."""
-    try:
-        import ray
-    except ImportError:
-        raise GenerationError("--ray needs the optional 'cluster' extra (ray is not installed here); "
-                              "run without --ray for local worker processes") from None
-    if not ray.is_initialized():
-        ray.init(address=address)
+    ray = ray_module(address)
 
     @ray.remote(num_cpus=1)
     class _Worker:

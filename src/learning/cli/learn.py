@@ -85,7 +85,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     # the oracle follows the demo recorded from each seed: seeds its expert did not solve have none
     only_seeds = _demo_seeds(args.oracle) if args.oracle else None
     if args.ray is not None:  # the workers may not see the run: its levels travel with the tasks
+        from dexcraft_pb.cluster import ray_module
         from learning.eval.ray_eval import ShippedRun
+
+        ray_module(args.ray)  # before the evaluation folder is made: no cluster is one line and no folder
 
         factory = ShippedRun(method.name, str(run), args.task, options)
     info = evaluate(args.task, factory, args.episodes, seed=args.seed, workers=args.workers, out_dir=out,

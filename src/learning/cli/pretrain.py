@@ -98,6 +98,10 @@ def cmd_pretrain_generate(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out, first_trajectory_bytes(args.store_pointcloud))
     kind, path = _source(args.source)
+    if args.ray is not None:  # connect before anything is written: no cluster is one line and no folder
+        from dexcraft_pb.cluster import ray_module
+
+        ray_module(args.ray)
     config = GenerateConfig(source=kind, source_path=path, num=args.num, out=args.out, workers=args.workers,
                             seed=args.seed, ray_address=args.ray, approach_only=args.approach_only,
                             store_pointcloud=args.store_pointcloud, shard_size=args.shard_size,

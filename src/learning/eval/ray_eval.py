@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from dexcraft_pb.cluster import ray_module
 from dexcraft_pb.errors import DexcraftError
 from dexcraft_pb.io import LOCK_NAME, output_error
 from learning.policies.registry import ActOptions, get_method
@@ -75,22 +76,6 @@ def unpack(data: bytes, root: str | os.PathLike[str]) -> None:
     """Unpack a tar made by :func:`pack_folders` (or a matrix cell) under ``root``; no member leaves it."""
     with tarfile.open(fileobj=io.BytesIO(data)) as tar:
         tar.extractall(root, filter="data")
-
-
-def ray_module(address: str) -> Any:
-    """``ray``, connected to ``address`` (a running session is reused), or one clear error."""
-    try:
-        import ray
-    except ImportError:
-        raise DexcraftError("--ray needs the optional 'cluster' extra (pip install -e .[cluster]); run without "
-                            "--ray for local worker processes") from None
-    if not ray.is_initialized():
-        try:
-            ray.init(address=address, log_to_driver=True)
-        except (ConnectionError, ValueError, RuntimeError) as err:
-            raise DexcraftError(f"--ray {address}: no Ray cluster to connect to ({str(err).splitlines()[0]}); "
-                                "start one with `ray start --head`") from None
-    return ray
 
 
 def ray_run_all(address: str, task: str, factory: Any, chunks: list[list[int]], video_dir: str | None,
