@@ -27,7 +27,8 @@ pytest.importorskip("tox")
 
 ROOT = Path(__file__).resolve().parents[1]
 TOX_INI = ROOT / "tox.ini"
-METHODS = ("hpscratch", "hppretrain", "dp3", "dp3pt", "oracle", "hpgraspxl")  # the matrix's method factor names
+# the matrix's method factor names
+METHODS = ("hpscratch", "hppretrain", "dp3", "dp3pt", "oracle", "hpgraspxl", "hpcond5", "dp")
 # the goal-conditioned pretraining (hppretrain), the goal-zeroed one (dp3pt), the graspxl-style one (hpgraspxl)
 PRETRAIN_ENVS = {"pretrain", "pretrain-dp3", "pretrain-graspxl"}
 BUDGETS = {"d20": 20, "d50": 50, "d100": 100}
@@ -157,11 +158,11 @@ def test_the_protocol_comes_from_the_environment(env, episodes, eval_seed, train
 
 
 def test_spray_bottle_trains_its_hp_low_levels_on_perturbed_subgoals(config):
-    for method in ("hpscratch", "hppretrain", "oracle", "dp3", "dp3pt", "hpgraspxl"):
+    for method in ("hpscratch", "hppretrain", "oracle", "dp3", "dp3pt", "hpgraspxl", "hpcond5", "dp"):
         for name in _matrix(method):
             (low,) = _commands(config[name], "dexcraft train low")
             noisy = _option(low, "--goal-noise") == "0.03" and _option(low, "--goal-rotation-noise") == "10"
-            assert noisy == (name.split("-")[1] == "spray_bottle" and method not in ("dp3", "dp3pt")), name
+            assert noisy == (name.split("-")[1] == "spray_bottle" and method not in ("dp3", "dp3pt", "dp")), name
 
 
 def test_methods_share_the_runs_they_build_on(config):
