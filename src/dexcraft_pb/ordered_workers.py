@@ -3,9 +3,9 @@
 A generation job (G2D-Pretrain, MimicGen) runs independent attempts, each a function of its own seed, and writes
 their outcomes in attempt order, so the output is the same bits whatever the worker count. :func:`ordered_local`
 runs the items here (one worker) or in spawned processes that die with their parent
-(:func:`~dexcraft_pb.processes.run_tied_to_parent`); :func:`ordered` is the in-order window any other executor
-(Ray actors) can use too. Every item is a tuple whose first element is its key (unique, hashable): the worker
-calls ``run(*item)`` and the result travels back under that key.
+(:func:`~dexcraft_pb.processes.run_tied_to_parent`); :func:`ordered_ray` runs them on Ray actors through the same
+in-order window, :func:`ordered`. Every item is a tuple whose first element is its key (unique, hashable): the
+worker calls ``run(*item)`` and the result travels back under that key.
 
 Every worker computes with one torch thread, and so does the single-worker path while it runs: the arithmetic,
 and with it every bit of the results, is the same in both.
@@ -13,6 +13,7 @@ and with it every bit of the results, is the same in both.
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import pickle
@@ -20,7 +21,7 @@ import queue
 import traceback
 from collections import deque
 from collections.abc import Callable, Hashable, Iterator
-from contextlib import AbstractContextManager
+from contextlib import AbstractContextManager, ExitStack
 from dataclasses import dataclass
 from typing import Any
 
@@ -108,6 +109,54 @@ def ordered_local(setup: Setup, items: Iterator[tuple[Any, ...]], workers: int) 
             proc.terminate()
         for proc in procs:
             proc.join(timeout=10.0)
+
+
+def ordered_ray(setup: Setup, items: Iterator[tuple[Any, ...]], workers: int, address: str) -> Iterator[Any]:
+    """:func:`ordered_local` on ``workers`` Ray actors of the cluster at ``address`` (``dexcraft_pb.cluster``).
+
+    ``setup`` travels to each actor (so whatever it holds must be data, not paths only this machine can read);
+    each actor enters it once and runs items with one torch thread, as a local worker does, so the results are
+    the same bits as the local path's.
+    """
+    from dexcraft_pb.cluster import ray_module
+
+    ray = ray_module(address)
+
+    @ray.remote(num_cpus=1)
+    class _Actor:
+        def __init__(self, actor_setup: Setup) -> None:
+            import torch
+
+            torch.set_num_threads(1)
+            self.stack = ExitStack()
+            self.run = self.stack.enter_context(actor_setup())
+
+        def run_item(self, item: tuple[Any, ...]) -> tuple[Hashable, Any]:
+            try:
+                return item[0], self.run(*item)
+            except Exception as err:  # raised by the driver in item order, as locally
+                return item[0], _Raised.of(err)
+
+    actors = [_Actor.remote(setup) for _ in range(workers)]
+    futures: dict[Any, Hashable] = {}
+    turns = itertools.count()
+
+    def submit(item: tuple[Any, ...]) -> None:
+        futures[actors[next(turns) % workers].run_item.remote(item)] = item[0]
+
+    def receive() -> tuple[Hashable, Any]:
+        ready, _ = ray.wait(list(futures), num_returns=1)
+        futures.pop(ready[0])
+        return ray.get(ready[0])
+
+    try:
+        for result in ordered(items, 2 * workers, submit, receive):
+            if isinstance(result, _Raised):
+                raise result.error
+            yield result
+    finally:
+        for actor in actors:  # what they still compute comes after the last result taken: discarded
+            ray.kill(actor)
 
 
 def _get_result(results: Any, procs: list[Any]) -> tuple[Hashable, Any]:

@@ -110,3 +110,14 @@ def test_help_names_both_schemes_and_the_workers():
     assert rc == 0
     text = " ".join(stdout.split())
     assert "--scheme {port,paper}" in text and "plain MimicGen scheme" in text and "--workers" in text
+
+
+def test_ray_actors_write_the_folder_one_worker_writes(sources: Path, tmp_path: Path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        summary = augment("pliers", sources, 3, tmp_path / "ray", progress=False, workers=2, ray_address="auto")
+    finally:
+        ray.shutdown()
+    assert summary["num_trajectories"] == 3
+    assert tuple(_tree_hash(tmp_path / "ray" / f"traj_{i:06d}") for i in range(3)) == PORT_TRAJECTORIES

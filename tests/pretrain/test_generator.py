@@ -241,3 +241,16 @@ def test_generate_rejects_bad_config(tmp_path: Path):
     with pytest.raises(DexcraftError, match="at least 1"):
         generate(GenerateConfig(source="synth", num=0, out=tmp_path / "o"), progress=False)
     assert not (tmp_path / "o").exists()
+
+
+def test_same_bytes_through_ray(generated: Path, source: Path, tmp_path: Path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        out = tmp_path / "ray"
+        _generate(source, out, 4, workers=2, ray_address="auto")
+    finally:
+        ray.shutdown()
+    for name in ("shard_00000", "shard_00001", "objects"):
+        _same_tree(generated / name, out / name)
+    assert (out / "attempts.jsonl").read_bytes() == (generated / "attempts.jsonl").read_bytes()

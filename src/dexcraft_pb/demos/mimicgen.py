@@ -64,7 +64,7 @@ from dexcraft_pb.demos.retarget import (
 from dexcraft_pb.episodes import Episode, EpisodeOutcome
 from dexcraft_pb.experts.base import tcp_delta
 from dexcraft_pb.keys import N_STAGES, STATE_KEYS, Stage, stage_name
-from dexcraft_pb.ordered_workers import ordered_local
+from dexcraft_pb.ordered_workers import ordered_local, ordered_ray
 from dexcraft_pb.registration import make
 from dexcraft_pb.tasks.base import DexToolTask
 
@@ -273,7 +273,7 @@ def attempt_runner(job: AttemptJob, sources: list[Any] | None = None) -> Iterato
 def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed: int = 10_000,
             config: MimicGenConfig | None = None, max_attempts: int | None = None,
             progress: bool = True, keep_failures: bool = False, attempt_mode: str = "auto",
-            workers: int = 1) -> dict[str, Any]:
+            workers: int = 1, ray_address: str | None = None) -> dict[str, Any]:
     """Generate ``num`` successful demos into ``out`` from the source dataset (resumes a partial folder).
 
     ``attempt_mode`` "state": attempts run with state observations only (the simulator at full speed), and the
@@ -330,12 +330,17 @@ def augment(task: str, sources_dir: str | Path, num: int, out: str | Path, seed:
                 yield s, planner.choose()
 
         job = AttemptJob(task, str(sources_dir), obs_mode, config, keep_failures)
-        setup = partial(attempt_runner, job, sources) if workers == 1 else partial(attempt_runner, job)
+        if ray_address is not None:  # Ray workers may not see the sources folder: its demos travel as data
+            setup = partial(attempt_runner, job, [td.to_tensordict() for td in sources])
+        else:
+            setup = partial(attempt_runner, job, sources) if workers == 1 else partial(attempt_runner, job)
         with ExitStack() as stack:
             bar = stack.enter_context(progress_bar(progress, total=num, initial=len(writer), desc=f"mimicgen {task}",
                                                    unit="demo"))
             if len(writer) < num:
-                stream = stack.enter_context(closing(ordered_local(setup, attempts(), workers)))
+                stream = stack.enter_context(closing(
+                    ordered_ray(setup, attempts(), workers, ray_address) if ray_address is not None
+                    else ordered_local(setup, attempts(), workers)))
                 for result in stream:
                     write_start = time.process_time()
                     modes[result.mode] = modes.get(result.mode, 0) + 1

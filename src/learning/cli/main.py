@@ -120,6 +120,9 @@ def build_parser() -> Parser:
     augment.add_argument("--workers", type=positive, default=1,
                          help="worker processes for the attempts; the folder holds the same demos for any count "
                               "(default: %(default)s)")
+    augment.add_argument("--ray", metavar="ADDRESS",
+                         help="run the --workers attempts as Ray actors of the cluster at ADDRESS (or auto; the "
+                              "'cluster' extra); the same demos as locally")
     _json_flag(augment)
     augment.set_defaults(func=sim.cmd_demos_augment)
     from dexcraft_pb.demos.teleop import KEYMAP_TEXT

@@ -217,9 +217,13 @@ def cmd_demos_augment(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out, first_demo_bytes(args.task, like=args.sources))
     config = replace(scheme_config(args.scheme), interpolation_steps=args.interpolation_steps)
+    if args.ray is not None:  # connect before anything is written: no cluster is one line and no folder
+        from dexcraft_pb.cluster import ray_module
+
+        ray_module(args.ray)
     try:
         summary = augment(args.task, args.sources, args.num, args.out, seed=args.seed, config=config,
-                          progress=not args.json, workers=args.workers)
+                          progress=not args.json, workers=args.workers, ray_address=args.ray)
     except ValueError as err:
         raise DexcraftError(str(err)) from None
     if args.json:
