@@ -25,13 +25,12 @@ from learning.modules.diffusion import GoalConditionedDiffusion, GoalDiffusionCo
 from learning.modules.pointnet2 import PointNet2Config, PointNet2MSG
 from learning.objectives.gmm_nll import high_level_gmm_loss
 from learning.optim import TrainConfig, make_optimizer
-from learning.policies.dense_gmm import SubgoalPolicyConfig
-from learning.policies.goal_diffusion import GoalDiffusionPolicyConfig
 
 
-def _method_levels(method: str) -> tuple[set[str], int]:
-    """The levels of ``method`` these benchmarks can time (high: the dense GMM, low: the goal diffusion, or
-    subclasses of them) and the number of hand keypoints they are built for (16; 5 for ``hp_cond5``)."""
+def _method_configs(method: str, preset: str) -> dict[str, Any]:
+    """The configs of ``method``'s levels for ``preset``, as ``dexcraft train`` builds them, for the levels these
+    benchmarks can time (high: the dense GMM, low: the goal diffusion, or subclasses of them: Cond-5's 5
+    keypoints, the canonical 28-D space of hp_pretrain, DP3's zeroed goal)."""
     from learning.policies.dense_gmm import SubgoalPolicy
     from learning.policies.goal_diffusion import GoalDiffusionPolicy
     from learning.policies.registry import get_method
@@ -39,9 +38,9 @@ def _method_levels(method: str) -> tuple[set[str], int]:
     timed = {"high": SubgoalPolicy, "low": GoalDiffusionPolicy}
     levels = get_method(method).levels
     unknown = sorted(name for name, cls in levels.items() if not issubclass(cls, timed.get(name, ())))
-    if unknown:
-        raise DexcraftError(f"method {method!r}: no benchmark for its {', '.join(unknown)} level")
-    return set(levels), (levels.get("low") or levels["high"]).config_class().num_keypoints
+    if unknown or "low" not in levels:
+        raise DexcraftError(f"method {method!r}: no benchmark for its {', '.join(unknown) or 'levels'}")
+    return {name: cls.config_class(preset=preset) for name, cls in levels.items()}
 
 
 def _synced(fn: Callable[[], object], device: torch.device) -> Callable[[], None]:
@@ -58,11 +57,12 @@ def bench_policy(preset: str = "laptop", repeats: int = 10, method: str = "hp_sc
                  device: str | torch.device = "cpu") -> dict[str, Any]:
     """One-core latency of ``method``'s levels on ``device``: a high-level call, a low-level call (DDIM 10) and
     one action chunk (every level of the method once)."""
-    levels, keypoints = _method_levels(method)
+    levels = _method_configs(method, preset)
     device = torch.device(device)
-    high_cfg = SubgoalPolicyConfig(preset=preset, num_keypoints=keypoints)
-    low_cfg = GoalDiffusionPolicyConfig(preset=preset, num_keypoints=keypoints)
-    figures: dict[str, Any] = {"method": method, "config": preset, "num_keypoints": keypoints}
+    low_cfg, high_cfg = levels["low"], levels.get("high")
+    keypoints = low_cfg.num_keypoints
+    figures: dict[str, Any] = {"method": method, "config": preset, "num_keypoints": keypoints,
+                               "action_dim": low_cfg.network.action_dim}
     chunk = 0.0
     if "high" in levels:
         # The backbone benchmark feeds 2 one-hot channels; the policy's third (keypoint) channel costs nothing.
@@ -91,11 +91,11 @@ def bench_train(preset: str = "laptop", low_batch_size: int | None = None, high_
     The default batch sizes (None) are the preset's, those `dexcraft train` uses, so the figures match a real
     training run; the optimiser is the one the trainer builds for the preset.
     """
-    levels, keypoints = _method_levels(method)
+    levels = _method_configs(method, preset)
     device = torch.device(device)
     check_amp(amp, device)
-    low_cfg = GoalDiffusionPolicyConfig(preset=preset, num_keypoints=keypoints)
-    high_cfg = SubgoalPolicyConfig(preset=preset, num_keypoints=keypoints)
+    low_cfg, high_cfg = levels["low"], levels.get("high")
+    keypoints = low_cfg.num_keypoints
     low_batch_size = low_batch_size or low_cfg.training.batch_size
     low = bench_low_level(low_cfg.network, threads=threads, repeats=2, train_batch_size=low_batch_size,
                           train_repeats=repeats, num_points=low_cfg.scene_points or N_POINTS,

@@ -99,6 +99,12 @@ def test_bad_init_from_gives_one_clear_error(pretrain_run: Path, leap_demos: Pat
     lines = [line for line in result.stderr.strip().splitlines() if not line.startswith("pybullet build time")]
     assert result.returncode == 2 and lines == [
         "dexcraft: error: --transfer and --normalizer apply only with --init-from RUN"]
+    # Ours trained from scratch would be a mislabelled cell: the fine-tuned low levels need their pretraining run
+    for method in ("hp_pretrain", "dp3_pt", "hp_graspxl"):
+        assert main(["train", "low", "--method", method, "--task", TASK, "--demos", str(leap_demos), "--out",
+                     str(tmp_path / f"scratch_{method}"), "--steps", "1", "--json"]) == 2
+        assert "fine-tunes a pretraining run" in capsys.readouterr().err
+        assert not (tmp_path / f"scratch_{method}").exists()
 
 
 def test_killed_pretraining_resumes_to_the_same_weights(g2d: Path, tmp_path: Path) -> None:

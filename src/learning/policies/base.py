@@ -50,11 +50,14 @@ class PolicyModel(nn.Module):
             refuses a run of another kind.
         config_class: the config dataclass (``from_dict`` rebuilds it from a checkpoint).
         required_keys: stored per-step keys a demo set must hold for this policy to train on it.
+        fine_tunes: training on task demos starts from a pretraining run (``--init-from``), never from scratch
+            (a cell of the pretrained methods trained from scratch would carry the wrong name).
     """
 
     kind: ClassVar[str]
     config_class: ClassVar[type]
     required_keys: ClassVar[tuple[str, ...]]
+    fine_tunes: ClassVar[bool] = False
 
     def __init__(self, config: Any) -> None:
         super().__init__()

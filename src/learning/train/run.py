@@ -57,6 +57,9 @@ def train_level(task: str, demos: str | Path, out: str | Path, level: str, metho
     is the count trained on, and resuming with another count is refused.
     """
     policy_class = level_policy(method, level)
+    if policy_class.fine_tunes and init_from is None:
+        raise DexcraftError(f"the {level} level of method {method!r} fine-tunes a pretraining run: give "
+                            "--init-from RUN (`dexcraft pretrain` makes one)")
     dataset = open_demos(demos, task, required_keys=policy_class.required_keys, num_demos=num_demos)
     refuse_another_demo_count(out, len(dataset))
     seed_everything(seed)  # the weights below are drawn from this seed

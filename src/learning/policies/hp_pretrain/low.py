@@ -78,6 +78,7 @@ class CanonicalDiffusionPolicy(GoalDiffusionPolicy):
 
     config_class = CanonicalDiffusionConfig
     config: CanonicalDiffusionConfig
+    fine_tunes = True  # `dexcraft pretrain` trains it on G2D shards; on task demos it starts from that run
 
     @classmethod
     def make_sampler(cls, dataset: DemoDataset, config: CanonicalDiffusionConfig,  # type: ignore[override]
