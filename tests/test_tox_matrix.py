@@ -128,7 +128,12 @@ def test_budgets_are_prefixes_of_one_set_per_task(config, method):
             (sources,) = [a for a in _commands(env, "dexcraft demos collect") if "sources" in _option(a, "--out")]
             assert (_option(sources, "--num"), _option(sources, "--seed")) == ("5", "0")
             trains = _commands(env, "dexcraft train")
-            assert trains and all(_option(a, "--demos") == f"experiments/{task}/mimicgen" and
+            demos = f"experiments/{task}/mimicgen"
+            if method == "dp":  # the image policy trains on that set replayed with camera images, same order
+                (replay,) = _commands(env, "dexcraft demos reobserve")
+                assert replay[3] == demos and _option(replay, "--obs") == "rgb"
+                demos = _option(replay, "--out")
+            assert trains and all(_option(a, "--demos") == demos and
                                   _option(a, "--num-demos") == str(count) for a in trains)
             assert all(f"_d{count}_s0/" in _option(a, "--out") for a in trains)
             # tox -p runs the set's own env first (the oracle waits for HP-Scratch's, which waits for it)

@@ -130,15 +130,18 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
         todo = [s for s in seeds if s not in done]
         video_dir = str(Path(out_dir) / "videos") if out_dir is not None and n_videos > 0 else None
         video_seeds = set(seeds[:n_videos]) if video_dir else set()
-        bar = _progress_bar(len(seeds), done.values()) if progress else None
+        # The bar appears with the first finished episode: a policy that fails to load leaves one error line only.
+        bar: list[Any] = []
         new: list[dict[str, Any]] = []
 
         def finished(result: dict[str, Any]) -> None:
             if journal is not None:
                 journal.append(result)
             new.append(result)
-            if bar is not None:
-                _advance(bar, [*done.values(), *new])
+            if progress and not bar:
+                bar.append(_progress_bar(len(seeds), done.values()))
+            if bar:
+                _advance(bar[0], [*done.values(), *new])
 
         start = time.perf_counter()
         try:
@@ -150,8 +153,8 @@ def evaluate(task: str, factory: PolicyFactory, episodes: int, seed: int = 0, wo
                 ray_run_all(ray, task, factory, _chunks(todo, workers), video_dir, video_seeds, env_kwargs,
                             batch_envs, finished)
         finally:
-            if bar is not None:
-                bar.close()
+            if bar:
+                bar[0].close()
         elapsed = time.perf_counter() - start
         results = sorted([*done.values(), *new], key=lambda r: r["seed"])
         info = {
@@ -182,8 +185,10 @@ class EpisodeJournal:
     def __init__(self, path: Path, identity: dict[str, Any]) -> None:
         self.path = path
         self.identity = json.loads(json.dumps(identity))
+        self.kept: list[dict[str, Any]] | None = [{"identity": self.identity}]
 
     def read(self) -> list[dict[str, Any]]:
+        """The episodes already finished (none for a journal of another evaluation); writes nothing."""
         lines = self.path.read_text().splitlines() if self.path.is_file() else []
         records = []
         for line in lines:
@@ -193,12 +198,14 @@ class EpisodeJournal:
                 break  # the line being written when the evaluation was killed, and anything after it
         if not records or records[0] != {"identity": self.identity}:
             records = [{"identity": self.identity}]
-        # rewrite what was kept, so later appends never follow a torn line
-        write_atomic(self.path, "".join(json.dumps(r) + "\n" for r in records))
+        self.kept = records
         return records[1:]
 
     def append(self, result: dict[str, Any]) -> None:
         try:
+            if self.kept is not None:  # the first new episode: rewrite what was kept, so no torn line precedes it
+                write_atomic(self.path, "".join(json.dumps(r) + "\n" for r in self.kept))
+                self.kept = None
             with self.path.open("a") as f:
                 f.write(json.dumps(result) + "\n")
                 f.flush()
